@@ -1,0 +1,1 @@
+"""OpenCL kernel sources (package data)."""

@@ -1,0 +1,131 @@
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from topoest_cl import partition
+from topoest_cl.partition import assign_nearest, assign_nearest_reference
+
+
+def _check_assignment(points, centroids, labels):
+    """Labels equal the float64 brute force except at float32 near-ties, where
+    the chosen centroid must be as close as the best one to float32 accuracy."""
+    ref = assign_nearest_reference(points, centroids)
+    assert labels.shape == ref.shape and labels.dtype == np.int32
+    diff = np.flatnonzero(labels != ref)
+    assert diff.size <= max(2, 1e-4 * points.shape[0])
+    if diff.size:
+        p = points[diff]
+        d_got = ((p - centroids[labels[diff]]) ** 2).sum(1)
+        d_ref = ((p - centroids[ref[diff]]) ** 2).sum(1)
+        scale = np.ptp(points, axis=0).max() ** 2
+        assert np.all(d_got - d_ref <= 1e-5 * scale)
+
+
+@pytest.mark.parametrize("n,k", [(1, 1), (17, 5), (1000, 3), (5003, 257), (20000, 1001)])
+def test_assign_kernel_matches_numpy_reference(cl_device, n, k):
+    rng = np.random.default_rng(n + k)
+    pts = rng.normal(size=(n, 3)) * [3.0, 1.0, 0.2] + [100.0, -5.0, 7.0]
+    cents = pts[rng.choice(n, size=min(k, n), replace=False)] + rng.normal(scale=0.01, size=(min(k, n), 3))
+    _check_assignment(pts, cents, assign_nearest(pts, cents, device=cl_device))
+
+
+def test_assign_kernel_on_the_bunny(cl_device, bunny_points):
+    rng = np.random.default_rng(1)
+    cents = bunny_points[rng.choice(len(bunny_points), 800, replace=False)]
+    _check_assignment(bunny_points, cents, assign_nearest(bunny_points, cents, device=cl_device))
+
+
+def _blobs(n=6000, seed=0):
+    rng = np.random.default_rng(seed)
+    u = rng.uniform(0, 2 * np.pi, n)
+    v = rng.uniform(-1, 1, n)
+    r = np.sqrt(1 - v * v)
+    return np.c_[r * np.cos(u), r * np.sin(u), v] * [2.0, 1.0, 0.5]
+
+
+@pytest.mark.parametrize("k", [1, 2, 7, 64, 500])
+def test_exactly_k_nonempty_patches_and_nearest_labels(cl_device, k):
+    pts = _blobs()
+    r = partition(pts, k, device=cl_device)
+    assert r.k == k and r.centroids.shape == (k, 3) and r.centroids.dtype == np.float64
+    counts = np.bincount(r.labels, minlength=k)
+    assert counts.shape == (k,) and counts.min() >= 1
+    _check_assignment(pts, r.centroids, r.labels)
+    d2 = ((pts - r.centroids[r.labels]) ** 2).sum()
+    assert r.inertia == pytest.approx(d2, rel=1e-9)
+    assert set(r.timings) >= {"split", "lloyd", "total"}
+
+
+def test_deterministic_under_seed(cl_device, bunny_points):
+    a = partition(bunny_points, 300, seed=3, device=cl_device)
+    b = partition(bunny_points, 300, seed=3, device=cl_device)
+    c = partition(bunny_points, 300, seed=4, device=cl_device)
+    np.testing.assert_array_equal(a.labels, b.labels)
+    np.testing.assert_array_equal(a.centroids, b.centroids)
+    assert not np.array_equal(a.labels, c.labels)  # the seed drives the split perturbations
+    assert c.inertia == pytest.approx(a.inertia, rel=0.03)
+
+
+def test_inertia_never_increases_across_lloyd_passes(bunny_points):
+    r = partition(bunny_points, 400, tol=0.0, max_iter=30)
+    h = np.asarray(r.history)
+    assert len(h) >= 5
+    assert np.all(np.diff(h) <= 1e-9 * h[0]), np.diff(h).max()
+    assert r.inertia == pytest.approx(h[-1], rel=1e-6)
+
+
+def test_bunny_k800_inertia_within_3_percent_of_sklearn(bunny_points):
+    sk = pytest.importorskip("sklearn.cluster", reason="scikit-learn is not installed (pip install .[dev])")
+    ours = partition(bunny_points, 800, seed=0)
+    km = sk.KMeans(n_clusters=800, n_init=1, random_state=0, algorithm="lloyd").fit(bunny_points)
+    assert ours.inertia <= 1.03 * km.inertia_, (ours.inertia, km.inertia_)
+
+
+@pytest.mark.parametrize(
+    "bad,match",
+    [
+        (np.zeros((0, 3)), "empty"),
+        (np.array([[0.0, 0.0, np.nan]] * 20), "NaN or infinite"),
+        (np.array([[0.0, np.inf, 0.0]] * 20), "NaN or infinite"),
+        (np.zeros((20, 2)), r"shape \(n, 3\), got \(20, 2\)"),
+        (np.zeros((20, 3, 1)), r"shape \(n, 3\), got \(20, 3, 1\)"),
+        (np.zeros(60), r"shape \(n, 3\), got \(60,\)"),
+        (np.array([["a", "b", "c"]] * 20), "must be numeric"),
+        (np.array([[1 + 1j, 0, 0]] * 20), "real numbers"),
+        ([[0, 0], [1]], "cannot be read"),
+    ],
+)
+def test_bad_points_are_named(bad, match):
+    with pytest.raises(ValueError, match=match):
+        partition(bad, 1)
+
+
+@pytest.mark.parametrize("k,match", [(0, "at least 1"), (-3, "at least 1"), (2.5, "integer"), ("4", "integer"), (True, "integer")])
+def test_bad_k_is_named(k, match):
+    with pytest.raises(ValueError, match=match):
+        partition(_blobs(200), k)
+
+
+def test_k_too_large():
+    pts = _blobs(200)
+    with pytest.raises(ValueError, match="larger than the number of points"):
+        partition(pts, 201)
+    with pytest.raises(ValueError, match="fewer than 8 points.*k <= 25"):
+        partition(pts, 26)
+
+
+def test_k_larger_than_distinct_points():
+    pts = np.repeat(_blobs(30), 20, axis=0)  # 600 points, 30 distinct
+    assert partition(pts, 30).k == 30
+    with pytest.raises(ValueError, match="number of distinct points"):
+        partition(pts, 31)
+
+
+def test_integer_and_float32_input_accepted():
+    rng = np.random.default_rng(0)
+    pts = rng.integers(0, 1000, size=(800, 3))
+    r = partition(pts, 20)
+    assert r.k == 20 and np.bincount(r.labels).min() >= 1
+    r32 = partition(pts.astype(np.float32), 20)
+    np.testing.assert_array_equal(r.labels, r32.labels)

@@ -1,0 +1,1 @@
+"""Sample data shipped with topoest_cl."""

@@ -1,0 +1,348 @@
+"""Stage 1: the LBG Voronoi partition (paper §III-A) with the OpenCL assignment kernel.
+
+Splitting initialisation: from one centroid, the patches of largest squared
+error are split in two and refined, until exactly ``k`` non-empty patches
+exist.  Schedule (so the whole run costs a small multiple of one O(nK)
+assignment pass instead of O(nK^2)):
+
+* every round splits up to as many patches as exist (the number of patches
+  at most doubles), the ones of largest error first;
+* each split is refined locally by 2-means on the split patch's own points
+  (O(n) per round, NumPy);
+* one global Lloyd pass (OpenCL assignment + NumPy centroid update) closes
+  each round;
+* at ``k`` patches, global Lloyd passes run until the relative drop of the
+  inertia is below ``tol`` (or ``max_iter`` passes).
+
+Work is done in float32 on coordinates centred on the bounding box and
+scaled into [-1, 1]; centroids, errors and the inertia are kept in float64.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from . import device as _device
+from .validate import MIN_POINTS_PER_PATCH, as_points, check_k
+
+_FMAX = np.finfo(np.float32).max
+
+
+@dataclass
+class Partition:
+    """Result of :func:`partition`.
+
+    labels: ``(n,) int32`` patch of each point; centroids: ``(k, 3) float64``
+    (input units); inertia: sum of squared point-centroid distances (input
+    units squared); history: inertia after each final Lloyd pass; timings:
+    seconds per phase.
+    """
+
+    labels: np.ndarray
+    centroids: np.ndarray
+    inertia: float
+    history: list[float] = field(default_factory=list)
+    timings: dict[str, float] = field(default_factory=dict)
+    device: str = ""
+
+    @property
+    def k(self) -> int:
+        return int(self.centroids.shape[0])
+
+
+class Assigner:
+    """Nearest-centroid assignment of a fixed point set on one device.
+
+    The points are uploaded once, as -2x in float16-lane structure-of-arrays
+    layout; :meth:`__call__` takes ``(k, 3)`` centroids in the same frame and
+    returns ``(n,) int32`` labels.
+    """
+
+    def __init__(self, points32: np.ndarray, device: "_device.Device"):
+        self.dev = device
+        self.n = int(points32.shape[0])
+        block = _device.ASSIGN_LANES * device.local_size("assign_nearest")
+        self.n_pad = -(-self.n // block) * block
+        soa = np.zeros((3, self.n_pad), np.float32)
+        soa[:, : self.n] = -2.0 * points32.T
+        # padded points are copies of point 0 so they stay finite; they are cut off
+        soa[:, self.n :] = soa[:, :1]
+        self._bufs = [device.to_device(soa[i]) for i in range(3)]
+        self._labels = device.empty(4 * self.n_pad)
+        self._scores = device.empty(4 * self.n_pad)
+        self._kernel = device.kernel("assign", "assign_nearest", (f"-DLANES={_device.ASSIGN_LANES}",))
+        self._cent_buf = None
+        self._cent_cap = 0
+        self._out = np.empty(self.n_pad, np.int32)
+
+    def __call__(self, centroids: np.ndarray) -> np.ndarray:
+        k = centroids.shape[0]
+        kp = -(-k // 4) * 4
+        c4 = np.zeros((kp, 4), np.float32)
+        c4[:, 3] = _FMAX
+        c32 = centroids.astype(np.float32)
+        c4[:k, :3] = c32
+        c4[:k, 3] = (c32.astype(np.float64) ** 2).sum(axis=1)
+        if kp > self._cent_cap:
+            self._cent_buf = self.dev.empty(c4.nbytes)
+            self._cent_cap = kp
+        self.dev.write(self._cent_buf, c4)
+        self.dev.run(
+            self._kernel,
+            "assign_nearest",
+            self.n_pad // _device.ASSIGN_LANES,
+            *self._bufs,
+            self._cent_buf,
+            np.int32(kp),
+            self._labels,
+            self._scores,
+        )
+        self.dev.read(self._labels, self._out)
+        return self._out[: self.n].copy()
+
+
+def assign_nearest(points: np.ndarray, centroids: np.ndarray, device: "_device.Device | str | None" = None) -> np.ndarray:
+    """Index of the nearest centroid for each point, on OpenCL.
+
+    points ``(n, 3)``, centroids ``(k, 3)`` (same units) -> ``(n,) int32``.
+    Coordinates are centred and scaled before the float32 kernel runs.
+    """
+    pts = as_points(points)
+    cents = as_points(centroids, "centroids")
+    centre, scale = _frame(pts)
+    dev = _device.get_device(device)
+    return Assigner(((pts - centre) / scale).astype(np.float32), dev)((cents - centre) / scale)
+
+
+def assign_nearest_reference(points: np.ndarray, centroids: np.ndarray, chunk: int = 4096) -> np.ndarray:
+    """NumPy float64 brute-force reference of :func:`assign_nearest`."""
+    pts = np.asarray(points, np.float64)
+    cents = np.asarray(centroids, np.float64)
+    out = np.empty(pts.shape[0], np.int32)
+    for s in range(0, pts.shape[0], chunk):
+        d = ((pts[s : s + chunk, None, :] - cents[None, :, :]) ** 2).sum(axis=2)
+        out[s : s + chunk] = np.argmin(d, axis=1)
+    return out
+
+
+def _frame(points: np.ndarray) -> tuple[np.ndarray, float]:
+    lo, hi = points.min(axis=0), points.max(axis=0)
+    centre = 0.5 * (lo + hi)
+    scale = float(np.max(hi - lo)) * 0.5
+    return centre, (scale if scale > 0 else 1.0)
+
+
+class _Cloud:
+    """Scaled points with the per-point terms the O(n) NumPy steps reuse."""
+
+    def __init__(self, x: np.ndarray):
+        self.x = x
+        self.cols = [np.ascontiguousarray(x[:, d]) for d in range(3)]
+        self.sq = self.cols[0] ** 2 + self.cols[1] ** 2 + self.cols[2] ** 2
+
+
+def _centroids(cl: _Cloud, labels: np.ndarray, k: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Patch means ``(k, 3)``, point counts ``(k,)`` and squared errors ``(k,)``.
+
+    The error uses sum|x|^2 - count |c|^2 (one bincount instead of a gather);
+    in the [-1, 1] frame that loses about 3 of float64's 16 digits.
+    """
+    counts = np.bincount(labels, minlength=k).astype(np.float64)
+    c = np.empty((k, 3))
+    for d in range(3):
+        c[:, d] = np.bincount(labels, weights=cl.cols[d], minlength=k)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        c /= counts[:, None]
+    ok = counts > 0
+    sse = np.bincount(labels, weights=cl.sq, minlength=k)
+    sse[ok] -= counts[ok] * (c[ok] ** 2).sum(axis=1)
+    np.maximum(sse, 0.0, out=sse)
+    return c, counts, sse
+
+
+def _principal_axes(cl: _Cloud, labels: np.ndarray, c: np.ndarray, which: np.ndarray) -> np.ndarray:
+    """Unit principal axis of each patch in ``which`` -> ``(len(which), 3)``."""
+    k = c.shape[0]
+    slot = np.full(k, -1, np.int64)
+    slot[which] = np.arange(which.size)
+    s = slot[labels]
+    m = s >= 0
+    ss = s[m]
+    xl = [cl.cols[d][m] - c[which[ss], d] for d in range(3)]
+    cov = np.empty((which.size, 3, 3))
+    for a in range(3):
+        for b in range(a, 3):
+            v = np.bincount(ss, weights=xl[a] * xl[b], minlength=which.size)
+            cov[:, a, b] = v
+            cov[:, b, a] = v
+    _, vecs = np.linalg.eigh(cov)
+    return vecs[:, :, 2]
+
+
+def _split(
+    cl: _Cloud,
+    labels: np.ndarray,
+    c: np.ndarray,
+    counts: np.ndarray,
+    sse: np.ndarray,
+    n_new: int,
+    rng: np.random.Generator,
+    local_iters: int = 4,
+) -> tuple[np.ndarray, np.ndarray, int]:
+    """Split the ``n_new`` patches of largest error and refine each split by
+    local 2-means; returns labels, centroids ``(k + made, 3)`` and ``made``
+    (fewer than ``n_new`` only when no patch with non-zero error is left)."""
+    k = c.shape[0]
+    order = np.argsort(-sse, kind="stable")
+    cand = order[sse[order] > 0][:n_new]
+    if cand.size == 0:
+        return labels, c, 0
+    axes = _principal_axes(cl, labels, c, cand)
+    spread = np.sqrt(sse[cand] / counts[cand])
+    # the paper's random perturbation, biased towards the principal axis so
+    # that the local 2-means starts from a split that separates the patch
+    rand = rng.normal(size=(cand.size, 3))
+    rand /= np.linalg.norm(rand, axis=1, keepdims=True)
+    direction = axes + 0.6 * rand
+    direction /= np.linalg.norm(direction, axis=1, keepdims=True)
+    delta = direction * (spread * rng.uniform(0.3, 0.7, size=cand.size))[:, None]
+    kn = k + cand.size
+    new_ids = np.arange(k, kn)
+    c = np.concatenate([c, c[cand] + delta])
+    c[cand] -= delta
+    slot = np.full(k, -1, np.int64)
+    slot[cand] = np.arange(cand.size)
+    s = slot[labels]
+    idx = np.flatnonzero(s >= 0)
+    ss = s[idx]
+    xs = [cl.cols[d][idx] for d in range(3)]
+    a_ids, b_ids = cand[ss], new_ids[ss]
+    lab = labels.copy()
+    for _ in range(local_iters):
+        ca, cb = c[cand], c[new_ids]
+        # |x-a|^2 - |x-b|^2 = 2 x.(b-a) + |a|^2 - |b|^2, per split then gathered
+        w = 2.0 * (cb - ca)
+        const = (ca * ca).sum(axis=1) - (cb * cb).sum(axis=1)
+        diff = xs[0] * w[ss, 0] + xs[1] * w[ss, 1] + xs[2] * w[ss, 2] + const[ss]
+        sub = np.where(diff > 0, b_ids, a_ids)
+        lab[idx] = sub
+        cnt = np.bincount(sub, minlength=kn)
+        ok = cnt > 0
+        for d in range(3):
+            wsum = np.bincount(sub, weights=xs[d], minlength=kn)
+            c[ok, d] = wsum[ok] / cnt[ok]
+    return lab, c, int(cand.size)
+
+
+def partition(
+    points: np.ndarray,
+    k: int,
+    *,
+    seed: int = 0,
+    device: "_device.Device | str | None" = None,
+    max_iter: int = 40,
+    tol: float = 1e-4,
+    min_points_per_patch: int = MIN_POINTS_PER_PATCH,
+) -> Partition:
+    """LBG K-means partition of ``points`` ``(n, 3)`` into exactly ``k`` non-empty patches.
+
+    Deterministic for a given ``seed`` on a given device.  ``max_iter`` and
+    ``tol`` bound the final global Lloyd passes (stop when the relative
+    inertia drop of a pass is at most ``tol``).
+    """
+    t_start = time.perf_counter()
+    pts = as_points(points)
+    n = pts.shape[0]
+    k = check_k(k, n, min_points_per_patch)
+    dev = _device.get_device(device)
+    rng = np.random.default_rng(seed)
+    timings: dict[str, float] = {}
+
+    t0 = time.perf_counter()
+    centre, scale = _frame(pts)
+    x32 = ((pts - centre) / scale).astype(np.float32)
+    cl = _Cloud(x32.astype(np.float64))
+    assigner = Assigner(x32, dev)
+    timings["upload"] = time.perf_counter() - t0
+
+    labels = np.zeros(n, np.int64)
+    c, counts, sse = _centroids(cl, labels, 1)
+    t_split = t_lloyd = 0.0
+
+    def lloyd(c: np.ndarray):
+        kk = c.shape[0]
+        for _ in range(8):
+            lab = assigner(c)
+            c2, cnt, err = _centroids(cl, lab, kk)
+            empty = cnt == 0
+            if not empty.any():
+                return lab, c2, cnt, err
+            c2[empty] = c[empty]
+            c = _relocate_empty(cl, lab, c2, empty)
+        raise RuntimeError(f"K-means kept producing empty patches at k={kk}")
+
+    while c.shape[0] < k:
+        t0 = time.perf_counter()
+        kc = c.shape[0]
+        labels, c, made = _split(cl, labels, c, counts, sse, min(kc, k - kc), rng)
+        if made == 0:
+            raise ValueError(f"k={k} is larger than the number of distinct points ({kc})")
+        t_split += time.perf_counter() - t0
+        t0 = time.perf_counter()
+        labels, c, counts, sse = lloyd(c)
+        t_lloyd += time.perf_counter() - t0
+
+    t0 = time.perf_counter()
+    history = [float(sse.sum())]
+    for _ in range(max_iter):
+        labels, c, counts, sse = lloyd(c)
+        history.append(float(sse.sum()))
+        if history[-2] - history[-1] <= tol * history[-2]:
+            break
+    # final assignment step, so that every label is the nearest final centroid
+    labels = assigner(c)
+    for _ in range(8):
+        if np.bincount(labels, minlength=k).min() > 0:
+            break
+        labels, c, counts, sse = lloyd(c)
+        labels = assigner(c)
+    else:
+        raise RuntimeError(f"K-means kept producing empty patches at k={k}")
+    t_lloyd += time.perf_counter() - t0
+    timings["split"] = t_split
+    timings["lloyd"] = t_lloyd
+    timings["lloyd_passes"] = float(len(history) - 1)
+
+    cents = c * scale + centre
+    d = pts - cents[labels]
+    inertia = float(np.einsum("ij,ij->", d, d))
+    timings["total"] = time.perf_counter() - t_start
+    return Partition(
+        labels=labels.astype(np.int32),
+        centroids=cents,
+        inertia=inertia,
+        history=[h * scale * scale for h in history] + [inertia],
+        timings=timings,
+        device=dev.info.label,
+    )
+
+
+def _relocate_empty(cl: _Cloud, labels: np.ndarray, c: np.ndarray, empty: np.ndarray) -> np.ndarray:
+    """Centroids ``c`` with each empty one moved onto a point far from its own
+    centroid (distinct locations), the usual K-means repair of an empty cluster."""
+    x = cl.x
+    d2 = ((x - c[labels]) ** 2).sum(axis=1)
+    need = int(empty.sum())
+    order = np.argsort(-d2, kind="stable")
+    order = order[d2[order] > 0][: max(4 * need, 64)]
+    _, first = np.unique(x[order], axis=0, return_index=True)
+    picks = order[np.sort(first)][:need]
+    if picks.size < need:
+        n_distinct = np.unique(x, axis=0).shape[0]
+        raise ValueError(f"k={c.shape[0]} is larger than the number of distinct points ({n_distinct})")
+    c = c.copy()
+    c[np.flatnonzero(empty)] = x[picks]
+    return c
