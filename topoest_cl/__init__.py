@@ -8,3 +8,7 @@ from .partition import Partition, assign_nearest, partition
 
 __all__ = ["Partition", "assign_nearest", "partition"]
 __version__ = "0.1.0"
+
+from .pipeline import TopologyResult, estimate  # noqa: E402
+
+__all__ += ["TopologyResult", "estimate"]

@@ -1,0 +1,271 @@
+"""The whole pipeline: points -> normals -> patches -> adjacency -> polyhedron -> triangle mesh."""
+
+from __future__ import annotations
+
+import os
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from . import device as _device
+from .adjacency import patch_adjacency
+from .normals import mesh_normals, point_normals
+from .partition import partition
+from .polyhedron import build_dual
+from .subcluster import subcluster
+from .surface import MeshSurface, PointSurface, Surface
+from .topology import analyse, orient_faces
+from .triangulation import fan_triangulate, patch_polygons
+from .validate import MIN_POINTS_PER_PATCH, as_points, check_k
+
+
+@dataclass
+class TopologyResult:
+    """Output of :func:`estimate`.
+
+    vertices ``(V, 3) float64`` and faces ``(T, 3) int64`` (consistently
+    oriented, outward on closed surfaces); polygons: the polyhedral model, one
+    array of vertex ids per patch (its junctions in cyclic order); labels
+    ``(n,)`` patch of each input point (-1 for dropped outliers); centroids
+    ``(K', 3)`` patch centroids on the surface (vertex ``i`` of the mesh is the
+    centroid of the i-th patch, ``patch_vertex``); timings: seconds per stage;
+    stats: counts (V, E, T, genus, boundary loops, patches, junctions...).
+    """
+
+    vertices: np.ndarray
+    faces: np.ndarray
+    polygons: list[np.ndarray]
+    labels: np.ndarray
+    centroids: np.ndarray
+    timings: dict[str, float] = field(default_factory=dict)
+    stats: dict[str, int | float] = field(default_factory=dict)
+
+    @property
+    def n_faces(self) -> int:
+        return int(self.faces.shape[0])
+
+
+def load_input(data: object) -> tuple[np.ndarray, np.ndarray | None]:
+    """Points ``(n, 3)`` and faces ``(F, 3)`` (or None) from an array, a
+    ``(vertices, faces)`` pair, an open3d geometry or a file path."""
+    if isinstance(data, (str, os.PathLike)):
+        from . import io
+
+        p = Path(data)
+        if p.suffix.lower() in io.MESH_FORMATS:
+            try:
+                return io.read_mesh(p)
+            except io.InputFileError as exc:
+                if "has no faces" not in str(exc):
+                    raise
+        return io.read_points(p), None
+    if isinstance(data, tuple) and len(data) == 2:
+        v = as_points(data[0], "vertices")
+        f = np.asarray(data[1])
+        if f.ndim != 2 or f.shape[1] != 3 or not np.issubdtype(f.dtype, np.integer):
+            raise ValueError(f"faces must be an (m, 3) integer array, got shape {f.shape} dtype {f.dtype}")
+        if f.size and (f.min() < 0 or f.max() >= v.shape[0]):
+            raise ValueError("faces refer to vertices that do not exist")
+        return v, (f.astype(np.int64) if f.shape[0] else None)
+    try:
+        import open3d as o3d
+    except ImportError:  # pragma: no cover
+        o3d = None
+    if o3d is not None:
+        if isinstance(data, o3d.geometry.TriangleMesh):
+            f = np.asarray(data.triangles, np.int64)
+            return as_points(np.asarray(data.vertices)), (f if f.shape[0] else None)
+        if isinstance(data, o3d.geometry.PointCloud):
+            return as_points(np.asarray(data.points)), None
+    return as_points(data), None
+
+
+def _patch_geometry(points: np.ndarray, labels: np.ndarray, k: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Centroids ``(k, 3)``, unit PCA normals ``(k, 3)`` and counts ``(k,)`` of the patches."""
+    m = labels >= 0
+    lab, x = labels[m], points[m]
+    cnt = np.bincount(lab, minlength=k).astype(np.float64)
+    c = np.stack([np.bincount(lab, weights=x[:, d], minlength=k) for d in range(3)], 1) / np.maximum(cnt, 1)[:, None]
+    d = x - c[lab]
+    cov = np.empty((k, 3, 3))
+    for a in range(3):
+        for b in range(a, 3):
+            v = np.bincount(lab, weights=d[:, a] * d[:, b], minlength=k)
+            cov[:, a, b] = cov[:, b, a] = v
+    _, vecs = np.linalg.eigh(cov)
+    return c, vecs[:, :, 0], cnt
+
+
+def _drop_outliers(surface: Surface, k: int) -> np.ndarray:
+    """Points to keep ``(n,) bool``: isolated points (spacing far above the
+    typical) and graph components too small to hold a patch are dropped."""
+    n = surface.points.shape[0]
+    keep = np.ones(n, bool)
+    if not surface.is_mesh:
+        sp = surface.spacing
+        keep &= sp <= 8.0 * np.median(sp)
+    ncomp, comp = surface.components()
+    if ncomp > 1:
+        size = np.bincount(comp)
+        keep &= size[comp] >= max(MIN_POINTS_PER_PATCH, 0.5 * n / k)
+    return keep
+
+
+def estimate(
+    data: object,
+    k: int,
+    *,
+    seed: int = 0,
+    device: "_device.Device | str | None" = None,
+    adapt_iterations: int = 0,
+) -> TopologyResult:
+    """Topology estimation of ``data`` (points ``(n, 3)``, a ``(vertices, faces)``
+    mesh, an open3d geometry or a path) into a CTS triangle mesh from ``k``
+    Voronoi patches.  Several disconnected objects are each meshed (the result
+    then has several components); isolated outliers are dropped and counted.
+    """
+    if adapt_iterations != 0:
+        raise ValueError("adapt_iterations must be 0 for now: mesh adaptation is not part of this version")
+    timings: dict[str, float] = {}
+    t0 = time.perf_counter()
+    pts, faces_in = load_input(data)
+    n = pts.shape[0]
+    k = check_k(k, n)
+    if k < 4:
+        raise ValueError(f"k={k} is too small: a closed surface needs at least 4 patches")
+    if np.linalg.matrix_rank(pts - pts.mean(0), tol=1e-9 * float(np.ptp(pts, axis=0).max() or 1.0)) < 2:
+        raise ValueError("the points are all on one line (or one point): they sample no surface")
+    timings["load"] = time.perf_counter() - t0
+
+    t0 = time.perf_counter()
+    if faces_in is not None:
+        normals = mesh_normals(pts, faces_in)
+        surface: Surface = MeshSurface(pts, faces_in, normals)
+    else:
+        normals = point_normals(pts)
+        surface = PointSurface(pts, normals)
+    timings["normals"] = time.perf_counter() - t0
+
+    t0 = time.perf_counter()
+    keep = _drop_outliers(surface, k)
+    n_out = int((~keep).sum())
+    if n_out:
+        surface = surface.restrict(keep)
+    timings["surface"] = time.perf_counter() - t0
+    sp = surface.points
+    check_k(k, sp.shape[0])
+
+    part = partition(sp, k, seed=seed, device=device)
+    timings["partition"] = part.timings["total"]
+
+    t0 = time.perf_counter()
+    labels, sub = subcluster(part.labels, surface.edges, min_size=max(4, int(0.25 * sp.shape[0] / k)))
+    kk = int(labels.max()) + 1
+    cents, pnormals, counts = _patch_geometry(sp, labels, kk)
+    timings["subcluster"] = time.perf_counter() - t0
+
+    t0 = time.perf_counter()
+    pairs, support = patch_adjacency(labels, surface.edges, min_edges=1)
+    timings["adjacency"] = time.perf_counter() - t0
+
+    t0 = time.perf_counter()
+    dual = build_dual(cents, pnormals, pairs, sp)
+    timings["polyhedron"] = time.perf_counter() - t0
+
+    t0 = time.perf_counter()
+    used = np.zeros(kk, bool)
+    used[dual.faces.reshape(-1)] = True
+    if not used.all():
+        labels = _merge_unused(labels, used, pairs, support)
+    df = dual.faces
+    allowed = df
+    junction_q = cents[df].mean(axis=1)
+    junctions = surface.project(junction_q, allowed=allowed, labels=labels)
+    cproj = surface.project(cents, allowed=np.arange(kk)[:, None], labels=labels)
+    fan = fan_triangulate(df, kk)
+    verts = np.concatenate([cproj, junctions])
+    # drop patches that no junction reaches (none in a clean run; counted)
+    vmap = np.full(verts.shape[0], -1, np.int64)
+    vused = np.zeros(verts.shape[0], bool)
+    vused[fan.reshape(-1)] = True
+    vmap[vused] = np.arange(int(vused.sum()))
+    verts = verts[vused]
+    fan = vmap[fan]
+    fan = orient_faces(fan, verts)
+    polys = [vmap[p] for p, u in zip(patch_polygons(df, kk), used) if u]
+    timings["mesh"] = time.perf_counter() - t0
+
+    topo = analyse(verts, fan)
+    if not topo.is_cts:
+        raise RuntimeError(f"internal error: the triangle mesh is not a CTS ({', '.join(topo.problems())})")
+    out_labels = np.full(n, -1, np.int64)
+    out_labels[np.flatnonzero(keep)] = labels
+    stats = {
+        "V": topo.V,
+        "E": topo.E,
+        "T": topo.F,
+        "genus": topo.genus,
+        "boundary_loops": topo.boundary_loops,
+        "components": topo.components,
+        "euler": topo.euler,
+        "patches": int(used.sum()),
+        "patches_before_subclustering": k,
+        "subclusters_split": sub["split"],
+        "subclusters_merged": sub["merged"],
+        "junctions_3": int(df.shape[0]),
+        "junctions_4": int(_count_four_junctions(df, junctions, cents)),
+        "outliers_dropped": n_out + sub["dropped"],
+        "isolated_patches": int(dual.stats.get("isolated_patches", 0)),
+        "holes_filled": int(dual.stats.get("filled", 0)),
+    }
+    timings["total"] = sum(v for key, v in timings.items())
+    centroids_out = cproj[used]
+    return TopologyResult(
+        vertices=verts,
+        faces=fan.astype(np.int64),
+        polygons=polys,
+        labels=out_labels,
+        centroids=centroids_out,
+        timings=timings,
+        stats=stats,
+    )
+
+
+def _merge_unused(labels: np.ndarray, used: np.ndarray, pairs: np.ndarray, support: np.ndarray) -> np.ndarray:
+    """Points of patches that no junction reaches go to their best-supported
+    neighbouring patch that is part of the mesh, so no region is lost."""
+    a = np.concatenate([pairs[:, 0], pairs[:, 1]])
+    b = np.concatenate([pairs[:, 1], pairs[:, 0]])
+    w = np.concatenate([support, support])
+    m = ~used[a] & used[b]
+    target = np.full(used.size, -1, np.int64)
+    o = np.lexsort((-w[m], a[m]))
+    aa, bb = a[m][o], b[m][o]
+    first = np.r_[True, aa[1:] != aa[:-1]] if aa.size else np.zeros(0, bool)
+    target[aa[first]] = bb[first]
+    out = labels.copy()
+    sel = (labels >= 0) & ~used[np.maximum(labels, 0)]
+    out[sel] = target[labels[sel]]
+    return out
+
+
+def _count_four_junctions(dual_faces: np.ndarray, junctions: np.ndarray, cents: np.ndarray) -> int:
+    """Pairs of dual triangles across an edge whose junction points nearly
+    coincide (closer than a fifth of the mean patch spacing): four patches
+    meeting at one place, represented as two triangles split along the
+    Delaunay diagonal."""
+    from .topology import edges_of
+
+    e, c, fe = edges_of(dual_faces)
+    flat = fe.reshape(-1)
+    owner = np.repeat(np.arange(dual_faces.shape[0]), 3)
+    o = np.argsort(flat, kind="stable")
+    fl, ow = flat[o], owner[o]
+    same = np.flatnonzero(fl[1:] == fl[:-1])
+    if same.size == 0:
+        return 0
+    d = np.linalg.norm(junctions[ow[same]] - junctions[ow[same + 1]], axis=1)
+    spacing = np.linalg.norm(cents[e[:, 0]] - cents[e[:, 1]], axis=1).mean()
+    return int((d < 0.2 * spacing).sum())

@@ -1,0 +1,423 @@
+"""Stage: the polyhedral model (paper §IV-A) as the dual of the patch partition.
+
+One dual vertex per patch, one dual triangle per junction (three patches
+meeting; a four-patch junction is split into two triangles along the
+Delaunay diagonal).  The junctions are found per patch, in its tangent
+plane: the patch's PAT neighbours, sorted by angle around its centroid, are
+thinned to their local Delaunay star (flipping every spoke whose two
+opposite angles exceed 180 degrees), and each pair of consecutive
+neighbours that are adjacent themselves and less than 180 degrees apart
+proposes a junction.  A junction proposed by all three of its patches is
+taken; then the dual is repaired into a manifold (edges with more than two
+triangles, vertices with several fans, holes that are not on the data
+border) and checked, so that a failure is an error, never a bad mesh.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .adjacency import neighbour_lists
+from .topology import analyse, edges_of, orient_faces, vertex_fans
+
+
+@dataclass
+class Dual:
+    """The dual complex: ``faces (J, 3)`` of patch ids, consistently oriented."""
+
+    faces: np.ndarray
+    votes: np.ndarray
+    stats: dict = field(default_factory=dict)
+
+
+def _tangent_frames(normals: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    a = np.where(np.abs(normals[:, 0]) < 0.9, 1.0, 0.0)
+    ref = np.stack([a, 1.0 - a, np.zeros_like(a)], 1)
+    e1 = np.cross(normals, ref)
+    e1 /= np.linalg.norm(e1, axis=1, keepdims=True)
+    return e1, np.cross(normals, e1)
+
+
+def _pair_keys(a: np.ndarray, b: np.ndarray, k: int) -> np.ndarray:
+    lo, hi = np.minimum(a, b), np.maximum(a, b)
+    return lo.astype(np.int64) * k + hi
+
+
+def umbrella_candidates(centroids: np.ndarray, normals: np.ndarray, pairs: np.ndarray) -> np.ndarray:
+    """Junction proposals ``(M, 3)`` (each row: patch, neighbour t, neighbour t+1)
+    from the local Delaunay star of every patch in its tangent plane."""
+    k = centroids.shape[0]
+    indptr, nbrs = neighbour_lists(pairs, k)
+    deg = np.diff(indptr)
+    D = int(deg.max()) if deg.size else 0
+    if D < 2:
+        return np.zeros((0, 3), np.int64)
+    slot = np.arange(nbrs.size) - np.repeat(indptr[:-1], deg)
+    owner = np.repeat(np.arange(k), deg)
+    NB = np.full((k, D), -1, np.int64)
+    NB[owner, slot] = nbrs
+    valid = NB >= 0
+    e1, e2 = _tangent_frames(normals)
+    d = centroids[np.maximum(NB, 0)] - centroids[:, None, :]
+    x = np.einsum("kdj,kj->kd", d, e1)
+    y = np.einsum("kdj,kj->kd", d, e2)
+    ang = np.where(valid, np.arctan2(y, x), np.inf)
+    order = np.argsort(ang, axis=1)
+    NB = np.take_along_axis(NB, order, 1)
+    x = np.take_along_axis(x, order, 1)
+    y = np.take_along_axis(y, order, 1)
+    ang = np.take_along_axis(ang, order, 1)
+    active = NB >= 0
+    rows = np.arange(k)[:, None]
+    d3 = np.take_along_axis(d, order[:, :, None], 1)
+
+    def angle3(u, v):
+        cr = np.linalg.norm(np.cross(u, v), axis=-1)
+        return np.arctan2(cr, (u * v).sum(-1))
+
+    two_pi = 2 * np.pi
+
+    def neighbours_in_cycle(active):
+        # index of previous / next active slot in cyclic order (per row)
+        idx = np.where(active, np.arange(D)[None, :], -1)
+        last = np.maximum.accumulate(idx, axis=1)
+        # previous: last active strictly before t, wrapping to the row's last active
+        prev = np.concatenate([np.full((k, 1), -1), last[:, :-1]], axis=1)
+        row_last = last[:, -1:]
+        prev = np.where(prev < 0, row_last, prev)
+        idx2 = np.where(active, np.arange(D)[None, :], D)
+        nxt_r = np.minimum.accumulate(idx2[:, ::-1], axis=1)[:, ::-1]
+        nxt = np.concatenate([nxt_r[:, 1:], np.full((k, 1), D)], axis=1)
+        row_first = nxt_r[:, :1]
+        nxt = np.where(nxt >= D, row_first, nxt)
+        return prev, nxt
+
+    def ccw_gap(a_from, a_to):
+        g = a_to - a_from
+        return np.where(g <= 0, g + two_pi, g)
+
+    for _ in range(D):
+        cnt = active.sum(axis=1)
+        prev, nxt = neighbours_in_cycle(active)
+        px, py = x[rows, prev], y[rows, prev]
+        nx_, ny_ = x[rows, nxt], y[rows, nxt]
+        gap_total = ccw_gap(ang[rows, prev], ang[rows, nxt])
+        gp = ccw_gap(ang[rows, prev], ang)
+        gn = ccw_gap(ang, ang[rows, nxt])
+        # angle at prev in triangle (0, prev, t) and at next in (0, t, next)
+        def angle_at(ax, ay, bx, by, cx, cy):
+            ux, uy, vx, vy = bx - ax, by - ay, cx - ax, cy - ay
+            return np.arctan2(np.abs(ux * vy - uy * vx), ux * vx + uy * vy)
+
+        # the opposite angles in 3-D, so that both ends of a spoke judge it alike
+        P3, N3, T3 = d3[rows, prev], d3[rows, nxt], d3
+        a1 = angle3(-P3, T3 - P3)
+        a2 = angle3(-N3, T3 - N3)
+        viol = a1 + a2 - np.pi
+        flippable = active & (cnt[:, None] > 3) & (gap_total < np.pi) & (gp < np.pi) & (gn < np.pi) & (viol > 1e-9)
+        if not flippable.any():
+            break
+        v = np.where(flippable, viol, -np.inf)
+        # remove only local maxima of the violation so neighbours are not removed together
+        vp, vn = v[rows, prev], v[rows, nxt]
+        rm = flippable & (v >= vp) & (v > vn)
+        if not rm.any():
+            break
+        active &= ~rm
+    prev, nxt = neighbours_in_cycle(active)
+    gap = ccw_gap(ang, ang[rows, nxt])
+    cnt = active.sum(axis=1)
+    take = active & (gap < np.pi) & (cnt[:, None] >= 2) & (nxt != np.arange(D)[None, :])
+    r, t = np.nonzero(take)
+    a, b = NB[r, t], NB[r, nxt[r, t]]
+    # the two neighbours must be adjacent themselves
+    pk = np.sort(_pair_keys(pairs[:, 0], pairs[:, 1], k))
+    key = _pair_keys(a, b, k)
+    pos = np.clip(np.searchsorted(pk, key), 0, max(pk.size - 1, 0))
+    adj = pk.size > 0 and True
+    ok = (pk[pos] == key) if adj else np.zeros(key.size, bool)
+    return np.stack([r[ok], a[ok], b[ok]], 1)
+
+
+def _boundary_loops_list(faces: np.ndarray) -> list[list[int]]:
+    e, c, _ = edges_of(faces)
+    b = e[c == 1]
+    nxt: dict[int, list[int]] = {}
+    for u, v in b.tolist():
+        nxt.setdefault(u, []).append(v)
+        nxt.setdefault(v, []).append(u)
+    seen: set[tuple[int, int]] = set()
+    loops = []
+    for u, v in b.tolist():
+        if (u, v) in seen or (v, u) in seen:
+            continue
+        loop = [u]
+        prev, cur = u, v
+        seen.add((u, v))
+        ok = True
+        while cur != u:
+            loop.append(cur)
+            cand = [w for w in nxt.get(cur, []) if w != prev and (cur, w) not in seen and (w, cur) not in seen]
+            if len(nxt.get(cur, [])) != 2 or not cand:
+                ok = False
+                break
+            seen.add((cur, cand[0]))
+            prev, cur = cur, cand[0]
+            if len(loop) > len(b) + 1:
+                ok = False
+                break
+        if ok:
+            loops.append(loop)
+    return loops
+
+
+def _fill_loop(loop: list[int], centroids: np.ndarray, edge_set: set[tuple[int, int]]) -> list[tuple[int, int, int]] | None:
+    """Ear-clip a hole loop, shortest diagonal first, never reusing an existing edge."""
+    L = list(loop)
+    tris = []
+    new_edges: set[tuple[int, int]] = set()
+    while len(L) > 3:
+        best, best_len = -1, np.inf
+        for t in range(len(L)):
+            a, b = L[t - 1], L[(t + 1) % len(L)]
+            key = (min(a, b), max(a, b))
+            if key in edge_set or key in new_edges or a == b:
+                continue
+            ln = float(np.linalg.norm(centroids[a] - centroids[b]))
+            if ln < best_len:
+                best, best_len = t, ln
+        if best < 0:
+            return None
+        a, v, b = L[best - 1], L[best], L[(best + 1) % len(L)]
+        tris.append((a, v, b))
+        new_edges.add((min(a, b), max(a, b)))
+        L.pop(best)
+    tris.append((L[0], L[1], L[2]))
+    return tris
+
+
+def _loop_edge_frames(loop: np.ndarray, faces: np.ndarray, centroids: np.ndarray, normals: np.ndarray):
+    """Per boundary edge (loop[t], loop[t+1]): midpoint, length, unit normal
+    and the unit tangent pointing away from its triangle, into the hole."""
+    a, b = loop, np.roll(loop, -1)
+    third_of: dict[tuple[int, int], int] = {}
+    for (i, j), t in (((0, 1), 2), ((1, 2), 0), ((0, 2), 1)):
+        lo, hi = np.minimum(faces[:, i], faces[:, j]), np.maximum(faces[:, i], faces[:, j])
+        third_of.update(zip(zip(lo.tolist(), hi.tolist()), faces[:, t].tolist()))
+    third = np.array([third_of.get((min(u, v), max(u, v)), u) for u, v in zip(a.tolist(), b.tolist())])
+    m = 0.5 * (centroids[a] + centroids[b])
+    ev = centroids[b] - centroids[a]
+    ln = np.linalg.norm(ev, axis=1) + 1e-300
+    nrm = normals[a] + np.where((normals[a] * normals[b]).sum(1, keepdims=True) < 0, -1.0, 1.0) * normals[b]
+    nrm /= np.linalg.norm(nrm, axis=1, keepdims=True) + 1e-300
+    side = np.cross(nrm, ev)
+    side /= np.linalg.norm(side, axis=1, keepdims=True) + 1e-300
+    inward = np.sign(((centroids[third] - m) * side).sum(1))
+    inward[inward == 0] = 1.0
+    return m, ln, nrm, -inward[:, None] * side
+
+
+def _tangential_gap(probe: np.ndarray, nrm: np.ndarray, tree) -> np.ndarray:
+    """Distance in the tangent plane from each probe ``(P, 3)`` to the nearest
+    input points: on a curved surface the probe leaves the surface along the
+    normal, which must not count."""
+    _, idx = tree.query(probe, min(8, tree.n))
+    idx = idx.reshape(len(probe), -1)
+    off = tree.data[idx] - probe[:, None, :]
+    tang = off - np.einsum("ekj,ej->ek", off, nrm)[..., None] * nrm[:, None, :]
+    return np.linalg.norm(tang, axis=2).min(axis=1)
+
+
+def _hole_is_open(loop: np.ndarray, faces: np.ndarray, centroids: np.ndarray, normals: np.ndarray, tree) -> bool:
+    """Is a hole of the dual an opening of the data?  Probe the surface beyond
+    each boundary edge (0.75 x its length, away from its triangle) and, for a
+    small loop, at the middle of the hole when that lies on the hole side of
+    the edges; the hole is real when the data is missing there."""
+    m, ln, nrm, out = _loop_edge_frames(loop, faces, centroids, normals)
+    edge_open = _tangential_gap(m + out * (0.75 * ln)[:, None], nrm, tree) > 0.3 * ln
+    mid = centroids[loop].mean(axis=0)
+    hole_side = (((mid - m) * out).sum(1) > 0).mean() > 0.5
+    if not hole_side:
+        return bool(edge_open.mean() >= 0.5)
+    un = nrm * np.where(nrm @ nrm[0] < 0, -1.0, 1.0)[:, None]
+    un = un.mean(axis=0)
+    un /= np.linalg.norm(un) + 1e-300
+    return bool(_tangential_gap(mid[None], un[None], tree)[0] > 0.5 * ln.mean())
+
+
+def _twisted_faces(faces: np.ndarray, votes: np.ndarray) -> np.ndarray:
+    """Faces to drop so that the rest can be oriented: grow an orientation
+    from the best-supported faces over shared edges; a face that meets
+    already oriented neighbours with contradicting windings is dropped."""
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import breadth_first_order
+
+    nf = faces.shape[0]
+    e, c, fe = edges_of(faces)
+    flat = fe.reshape(-1)
+    owner = np.repeat(np.arange(nf), 3)
+    o = np.argsort(flat, kind="stable")
+    fl, ow = flat[o], owner[o]
+    same = np.flatnonzero(fl[1:] == fl[:-1])
+    a, b = ow[same], ow[same + 1]
+    g = coo_matrix((np.ones(a.size), (a, b)), shape=(nf, nf)).tocsr()
+    g = g + g.T
+    state = np.zeros(nf, np.int8)  # 0 unknown, +1 as given, -1 flipped
+    drop = np.zeros(nf, bool)
+    he_of = [{(r[0], r[1]), (r[1], r[2]), (r[2], r[0])} for r in faces.tolist()]
+    for start in np.argsort(-votes, kind="stable").tolist():
+        if state[start] or drop[start]:
+            continue
+        order = breadth_first_order(g, start, directed=False, return_predecessors=False)
+        state[start] = 1
+        for f in order[1:].tolist():
+            if drop[f] or state[f]:
+                continue
+            want = 0
+            bad = False
+            for nb in g.indices[g.indptr[f] : g.indptr[f + 1]].tolist():
+                if not state[nb] or drop[nb]:
+                    continue
+                hn = he_of[nb] if state[nb] > 0 else {(y, x) for x, y in he_of[nb]}
+                # consistent as given when they share an edge in opposite directions
+                s_ = 1 if any((y, x) in hn for x, y in he_of[f]) else -1
+                if want == 0:
+                    want = s_
+                elif want != s_:
+                    bad = True
+                    break
+            if bad:
+                drop[f] = True
+            else:
+                state[f] = want or 1
+    return drop
+
+
+def _spurious_components(faces: np.ndarray, pairs: np.ndarray, k: int) -> np.ndarray:
+    """Faces of dual components that are not the largest one within their
+    connected piece of the patch adjacency graph (pieces cut off by repairs)."""
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components
+
+    _, pat = connected_components(coo_matrix((np.ones(len(pairs)), (pairs[:, 0], pairs[:, 1])), shape=(k, k)), directed=False)
+    e, _, _ = edges_of(faces)
+    _, dc = connected_components(coo_matrix((np.ones(len(e)), (e[:, 0], e[:, 1])), shape=(k, k)), directed=False)
+    fcomp = dc[faces[:, 0]]
+    size = np.bincount(fcomp, minlength=k)
+    piece = pat[faces[:, 0]]
+    best = np.full(k, -1, np.int64)
+    order = np.argsort(size[fcomp], kind="stable")
+    best[piece[order]] = fcomp[order]  # the last write is the largest
+    return fcomp != best[piece]
+
+
+def build_dual(
+    centroids: np.ndarray,
+    normals: np.ndarray,
+    pairs: np.ndarray,
+    points: np.ndarray,
+    max_rounds: int = 12,
+    max_hole: int = 10,
+) -> Dual:
+    """The dual complex of ``K`` patches: centroids ``(K, 3)``, patch normals
+    ``(K, 3)``, PAT pairs ``(P, 2)`` and the input ``points (n, 3)`` (to tell
+    holes of the dual from openings of the data).  Raises RuntimeError if no
+    manifold dual can be made."""
+    from scipy.spatial import cKDTree
+
+    tree = cKDTree(points)
+    k = centroids.shape[0]
+    cand = umbrella_candidates(centroids, normals, pairs)
+    tri = np.sort(cand, axis=1)
+    if tri.size == 0:
+        raise RuntimeError("no junctions found: the patches do not form a surface (too few patches or points?)")
+    key = (tri[:, 0] * k + tri[:, 1]) * k + tri[:, 2]
+    uk, first, votes = np.unique(key, return_index=True, return_counts=True)
+    tri = tri[first]
+    order = np.argsort(-votes, kind="stable")
+    faces, fvotes = tri[order], votes[order]
+    stats = {"proposed": int(uk.size), "agreed": int((votes >= 3).sum()), "filled": 0, "removed": 0}
+    for _ in range(max_rounds):
+        changed = False
+        # 1. edges with more than two triangles: keep the two best supported
+        e, c, fe = edges_of(faces)
+        if (c > 2).any():
+            order = np.argsort(-fvotes, kind="stable")
+            faces, fvotes, fe = faces[order], fvotes[order], fe[order]
+            seen = np.zeros(len(e), np.int64)
+            keep = np.ones(len(faces), bool)
+            for t in range(len(faces)):
+                es = fe[t]
+                if (seen[es] >= 2).any():
+                    keep[t] = False
+                else:
+                    seen[es] += 1
+            stats["removed"] += int((~keep).sum())
+            faces, fvotes = faces[keep], fvotes[keep]
+            changed = True
+        # 2. vertices with several fans: keep the largest fan
+        fans = vertex_fans(faces, k)
+        bad_v = np.flatnonzero(fans > 1)
+        if bad_v.size:
+            drop: set[int] = set()
+            for v in bad_v.tolist():
+                fs = np.flatnonzero((faces == v).any(axis=1)).tolist()
+                groups: list[set[int]] = []
+                for f in fs:
+                    others = set(faces[f].tolist()) - {v}
+                    hit = [g for g in groups if any(others & (set(faces[h].tolist()) - {v}) for h in g)]
+                    merged = {f}.union(*hit) if hit else {f}
+                    groups = [g for g in groups if g not in hit] + [merged]
+                groups.sort(key=lambda g: (len(g), sum(int(fvotes[h]) for h in g)), reverse=True)
+                for g in groups[1:]:
+                    drop.update(g)
+            keep = np.ones(len(faces), bool)
+            keep[list(drop)] = False
+            faces, fvotes = faces[keep], fvotes[keep]
+            stats["removed"] += len(drop)
+            continue
+        # 3. pieces cut off from their surface, and faces that prevent a
+        # consistent orientation
+        drop = _spurious_components(faces, pairs, k)
+        if not drop.any():
+            drop = _twisted_faces(faces, fvotes)
+        if drop.any():
+            faces, fvotes = faces[~drop], fvotes[~drop]
+            stats["removed"] += int(drop.sum())
+            continue
+        # 4. small holes of the dual where the data goes on: fill them
+        loops = _boundary_loops_list(faces)
+        e, c, _ = edges_of(faces)
+        edge_set = {tuple(x) for x in e.tolist()}
+        added = []
+        for loop in loops:
+            lp = np.array(loop)
+            if len(loop) > max_hole or _hole_is_open(lp, faces, centroids, normals, tree):
+                continue
+            tris = _fill_loop(loop, centroids, edge_set)
+            if tris is None:
+                continue
+            added.extend(tris)
+            for a, b, cc in tris:
+                edge_set.update({(min(a, b), max(a, b)), (min(b, cc), max(b, cc)), (min(a, cc), max(a, cc))})
+        if added:
+            faces = np.concatenate([faces, np.array(added, np.int64)])
+            fvotes = np.concatenate([fvotes, np.zeros(len(added), np.int64)])
+            stats["filled"] += len(added)
+            changed = True
+        if not changed:
+            break
+    if faces.size == 0:
+        raise RuntimeError("could not build a polyhedral model: no junctions survived")
+    topo = analyse(np.asarray(centroids), faces)
+    if topo.non_manifold_edges or topo.non_manifold_vertices or topo.duplicate_faces:
+        raise RuntimeError(f"could not build a manifold polyhedral model ({', '.join(topo.problems())})")
+    try:
+        faces = orient_faces(faces, centroids)
+    except ValueError as exc:
+        raise RuntimeError(f"could not build a polyhedral model: {exc}") from None
+    used = np.unique(faces)
+    stats["isolated_patches"] = int(k - used.size)
+    return Dual(faces=faces, votes=fvotes, stats=stats)

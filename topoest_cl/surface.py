@@ -1,0 +1,179 @@
+"""The sampled surface: a neighbourhood graph of the input, its border, and the
+perpendicular projection onto it.
+
+* :class:`PointSurface` (unorganised points): symmetric k-nearest-neighbour
+  graph whose edges are cut where they run along the normals (across a thin
+  part) or are much longer than the local spacing; projection onto a local
+  quadric fit of the nearest input points.
+* :class:`MeshSurface` (dense mesh): the mesh's own edges, its boundary edges
+  as border, and the closest point on the mesh (open3d ``RaycastingScene``).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy.sparse import coo_matrix
+from scipy.sparse.csgraph import connected_components
+from scipy.spatial import cKDTree
+
+
+class Surface:
+    """Common interface: ``points (n, 3)``, ``normals (n, 3)``, ``edges (m, 2)``,
+    ``border (n,) bool`` and :meth:`project`."""
+
+    points: np.ndarray
+    normals: np.ndarray
+    edges: np.ndarray
+    border: np.ndarray
+    is_mesh: bool = False
+
+    def project(self, queries: np.ndarray, allowed: np.ndarray | None = None, labels: np.ndarray | None = None) -> np.ndarray:
+        raise NotImplementedError
+
+    def components(self) -> tuple[int, np.ndarray]:
+        n = self.points.shape[0]
+        g = coo_matrix((np.ones(len(self.edges)), (self.edges[:, 0], self.edges[:, 1])), shape=(n, n))
+        return connected_components(g, directed=False)
+
+    def restrict(self, keep: np.ndarray) -> "Surface":
+        raise NotImplementedError
+
+
+def _border_from_neighbours(points: np.ndarray, normals: np.ndarray, nb: np.ndarray, valid: np.ndarray, gap_deg: float = 110.0) -> np.ndarray:
+    """A point is on the data border when its neighbours, seen in its tangent
+    plane, leave an angular gap wider than ``gap_deg``."""
+    n = normals
+    a = np.where(np.abs(n[:, 0]) < 0.9, 1.0, 0.0)
+    ref = np.stack([a, 1.0 - a, np.zeros_like(a)], 1)
+    e1 = np.cross(n, ref)
+    e1 /= np.linalg.norm(e1, axis=1, keepdims=True)
+    e2 = np.cross(n, e1)
+    d = points[nb] - points[:, None, :]
+    ang = np.arctan2(np.einsum("ijk,ik->ij", d, e2), np.einsum("ijk,ik->ij", d, e1))
+    ang = np.where(valid, ang, np.inf)
+    ang.sort(axis=1)
+    cnt = valid.sum(axis=1)
+    big = np.where(np.isfinite(ang), ang, np.nan)
+    gaps = np.diff(big, axis=1)
+    first = big[:, 0]
+    last = big[np.arange(len(big)), np.maximum(cnt - 1, 0)]
+    wrap = first + 2 * np.pi - last
+    maxgap = np.fmax(np.nanmax(np.where(np.isnan(gaps), -np.inf, gaps), axis=1), wrap)
+    return (maxgap > np.deg2rad(gap_deg)) | (cnt < 3)
+
+
+class PointSurface(Surface):
+    """The surface sampled by an unorganised point cloud."""
+
+    def __init__(self, points: np.ndarray, normals: np.ndarray, k: int = 16, tangent_cut: float = 0.85, length_cut: float = 3.0):
+        self.points = np.asarray(points, np.float64)
+        self.normals = np.asarray(normals, np.float64)
+        self.tree = cKDTree(self.points)
+        n = self.points.shape[0]
+        kk = min(k + 1, n)
+        dist, nb = self.tree.query(self.points, kk)
+        dist, nb = dist[:, 1:], nb[:, 1:]
+        self.spacing = np.median(dist, axis=1)  # local sample spacing (n,)
+        d = self.points[nb] - self.points[:, None, :]
+        ln = np.maximum(np.linalg.norm(d, axis=2), 1e-300)
+        u = d / ln[..., None]
+        along_p = np.abs(np.einsum("ijk,ik->ij", u, self.normals))
+        along_q = np.abs(np.einsum("ijk,ijk->ij", u, self.normals[nb]))
+        # an edge that runs along both normals crosses a thin part; one much
+        # longer than both ends' spacing bridges a gap
+        ok = ~((along_p > tangent_cut) & (along_q > tangent_cut))
+        ok &= ln <= length_cut * np.minimum(self.spacing[:, None], self.spacing[nb])
+        ii = np.repeat(np.arange(n), nb.shape[1])[ok.reshape(-1)]
+        jj = nb.reshape(-1)[ok.reshape(-1)]
+        e = np.sort(np.stack([ii, jj], 1), axis=1)
+        self.edges = np.unique(e[e[:, 0] != e[:, 1]], axis=0)
+        self.border = _border_from_neighbours(self.points, self.normals, nb, ok)
+
+    def restrict(self, keep: np.ndarray) -> "PointSurface":
+        return PointSurface(self.points[keep], self.normals[keep])
+
+    def project(self, queries: np.ndarray, allowed: np.ndarray | None = None, labels: np.ndarray | None = None, m: int = 16) -> np.ndarray:
+        """Project ``queries (Q, 3)`` onto a weighted local quadric fit of their
+        nearest input points; with ``allowed (Q, A)`` patch ids (-1 padded) and
+        the point ``labels``, only points of those patches take part (so a
+        thin part's other side is never used)."""
+        q = np.asarray(queries, np.float64)
+        if q.shape[0] == 0:
+            return q.copy()
+        m0 = min(4 * m if allowed is not None else m, self.points.shape[0])
+        dist, nb = self.tree.query(q, m0)
+        dist, nb = dist.reshape(len(q), -1), nb.reshape(len(q), -1)
+        valid = np.ones(nb.shape, bool)
+        if allowed is not None and labels is not None:
+            lab = labels[nb]
+            valid = (lab[:, :, None] == allowed[:, None, :]).any(axis=2)
+            few = valid.sum(axis=1) < 6
+            valid[few] = True
+        # keep the m nearest valid neighbours
+        rank = np.cumsum(valid, axis=1)
+        valid &= rank <= m
+        h = np.nanmedian(np.where(valid, dist, np.nan), axis=1) + 1e-300
+        w = valid * np.exp(-((dist / (1.5 * h[:, None])) ** 2))
+        w /= w.sum(axis=1, keepdims=True)
+        P = self.points[nb]
+        mu = np.einsum("qm,qmk->qk", w, P)
+        D = P - mu[:, None, :]
+        C = np.einsum("qm,qmi,qmj->qij", w, D, D)
+        _, vecs = np.linalg.eigh(C)
+        e1, e2, nrm = vecs[:, :, 2], vecs[:, :, 1], vecs[:, :, 0]
+        u = np.einsum("qmk,qk->qm", D, e1)
+        v = np.einsum("qmk,qk->qm", D, e2)
+        z = np.einsum("qmk,qk->qm", D, nrm)
+        A = np.stack([u * u, u * v, v * v, u, v, np.ones_like(u)], axis=2)
+        AtW = A * w[:, :, None]
+        M = np.einsum("qmi,qmj->qij", AtW, A)
+        scale = np.einsum("qii->q", M)[:, None, None] / 6.0
+        M += 1e-6 * scale * np.eye(6)[None]
+        rhs = np.einsum("qmi,qm->qi", AtW, z)
+        coef = np.linalg.solve(M, rhs[..., None])[..., 0]
+        dq = q - mu
+        uq = np.einsum("qk,qk->q", dq, e1)
+        vq = np.einsum("qk,qk->q", dq, e2)
+        zq = coef[:, 0] * uq * uq + coef[:, 1] * uq * vq + coef[:, 2] * vq * vq + coef[:, 3] * uq + coef[:, 4] * vq + coef[:, 5]
+        return mu + uq[:, None] * e1 + vq[:, None] * e2 + zq[:, None] * nrm
+
+
+class MeshSurface(Surface):
+    """The surface of a dense input mesh."""
+
+    is_mesh = True
+
+    def __init__(self, vertices: np.ndarray, faces: np.ndarray, normals: np.ndarray):
+        from .topology import edges_of
+
+        self.points = np.asarray(vertices, np.float64)
+        self.faces = np.asarray(faces, np.int64)
+        self.normals = np.asarray(normals, np.float64)
+        e, c, _ = edges_of(self.faces)
+        self.edges = e
+        self.border = np.zeros(self.points.shape[0], bool)
+        self.border[e[c == 1].reshape(-1)] = True
+        self._scene = None
+
+    def restrict(self, keep: np.ndarray) -> "MeshSurface":
+        remap = np.full(self.points.shape[0], -1, np.int64)
+        remap[keep] = np.arange(int(keep.sum()))
+        f = remap[self.faces]
+        f = f[(f >= 0).all(axis=1)]
+        return MeshSurface(self.points[keep], f, self.normals[keep])
+
+    def project(self, queries: np.ndarray, allowed: np.ndarray | None = None, labels: np.ndarray | None = None) -> np.ndarray:
+        """Closest points on the input mesh to ``queries (Q, 3)``."""
+        import open3d as o3d
+
+        if self._scene is None:
+            self._scene = o3d.t.geometry.RaycastingScene()
+            self._scene.add_triangles(
+                o3d.core.Tensor(self.points.astype(np.float32)), o3d.core.Tensor(self.faces.astype(np.uint32))
+            )
+        q = np.asarray(queries, np.float64)
+        if q.shape[0] == 0:
+            return q.copy()
+        # float32 scene: work relative to the mesh centre for accuracy
+        res = self._scene.compute_closest_points(o3d.core.Tensor(q.astype(np.float32)))
+        return res["points"].numpy().astype(np.float64)

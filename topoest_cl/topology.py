@@ -1,0 +1,221 @@
+"""Combinatorial checks of a triangle mesh: the complete topological structure (CTS).
+
+All functions take faces ``(F, 3)`` of vertex indices and count edges and
+vertex fans themselves (no mesh library involved), so that tests and the
+pipeline's own validation share one independent definition.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.sparse import coo_matrix
+from scipy.sparse.csgraph import connected_components
+
+
+def edges_of(faces: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Unique undirected edges ``(E, 2)`` (sorted pairs), the number of faces on
+    each ``(E,)``, and for each face corner its edge index ``(F, 3)`` (edge
+    ``t`` of face ``f`` joins corners ``t`` and ``t + 1``)."""
+    f = np.asarray(faces, np.int64)
+    he = np.stack([f, np.roll(f, -1, axis=1)], axis=2).reshape(-1, 2)
+    key = np.sort(he, axis=1)
+    uniq, inv, counts = np.unique(key, axis=0, return_inverse=True, return_counts=True)
+    return uniq, counts, inv.reshape(-1, 3)
+
+
+def boundary_loops(faces: np.ndarray) -> int:
+    """Number of boundary loops (cycles of edges used by one face); assumes the
+    mesh is vertex-manifold, so that boundary vertices have two boundary edges."""
+    e, c, _ = edges_of(faces)
+    b = e[c == 1]
+    if b.size == 0:
+        return 0
+    verts, inv = np.unique(b, return_inverse=True)
+    inv = inv.reshape(-1, 2)
+    g = coo_matrix((np.ones(len(inv)), (inv[:, 0], inv[:, 1])), shape=(len(verts), len(verts)))
+    return int(connected_components(g, directed=False)[0])
+
+
+def vertex_fans(faces: np.ndarray, n_vertices: int) -> np.ndarray:
+    """For each vertex, the number of edge-connected fans of faces around it
+    (1 for a manifold vertex, 0 for an unreferenced one) -> ``(V,)``."""
+    f = np.asarray(faces, np.int64)
+    nf = f.shape[0]
+    # nodes: (vertex, face) incidences; link two incidences of the same vertex
+    # when their faces share an edge that contains that vertex
+    corner_v = f.reshape(-1)
+    corner_f = np.repeat(np.arange(nf), 3)
+    inc = corner_v * nf + corner_f  # unique per incidence (faces have distinct corners)
+    e, _, fe = edges_of(f)
+    # per edge, the faces using it
+    ef = fe.reshape(-1)
+    ff = np.repeat(np.arange(nf), 3)
+    order = np.argsort(ef, kind="stable")
+    ef, ff = ef[order], ff[order]
+    starts = np.flatnonzero(np.r_[True, ef[1:] != ef[:-1]])
+    counts = np.diff(np.r_[starts, ef.size])
+    pairs_a, pairs_b = [], []
+    for m in np.unique(counts):
+        if m < 2:
+            continue
+        s = starts[counts == m]
+        for a in range(m):
+            for b in range(a + 1, m):
+                pairs_a.append(np.stack([ef[s + a], ff[s + a], ff[s + b]], 1))
+    if pairs_a:
+        p = np.concatenate(pairs_a)
+        ev = e[p[:, 0]]
+        na = np.concatenate([ev[:, 0] * nf + p[:, 1], ev[:, 1] * nf + p[:, 1]])
+        nb = np.concatenate([ev[:, 0] * nf + p[:, 2], ev[:, 1] * nf + p[:, 2]])
+    else:
+        na = nb = np.zeros(0, np.int64)
+    ids, inv = np.unique(np.concatenate([inc, na, nb]), return_inverse=True)
+    m = ids.size
+    a_i, b_i = inv[inc.size : inc.size + na.size], inv[inc.size + na.size :]
+    g = coo_matrix((np.ones(a_i.size), (a_i, b_i)), shape=(m, m))
+    _, comp = connected_components(g, directed=False)
+    comp_v = ids // nf
+    uniq_pairs = np.unique(np.stack([comp_v, comp], 1), axis=0)
+    return np.bincount(uniq_pairs[:, 0], minlength=n_vertices)
+
+
+def is_consistently_oriented(faces: np.ndarray) -> bool:
+    """Every interior edge is traversed once in each direction."""
+    f = np.asarray(faces, np.int64)
+    he = np.stack([f, np.roll(f, -1, axis=1)], axis=2).reshape(-1, 2)
+    return np.unique(he, axis=0).shape[0] == he.shape[0]
+
+
+@dataclass
+class MeshTopology:
+    """Counts of a triangle mesh; see :func:`analyse`."""
+
+    V: int
+    E: int
+    F: int
+    components: int
+    boundary_loops: int
+    euler: int
+    genus: int  # summed over components: sum(2 - 2 g_i - b_i) = V - E + F
+    non_manifold_edges: int
+    non_manifold_vertices: int
+    unreferenced_vertices: int
+    degenerate_faces: int
+    duplicate_faces: int
+    oriented: bool
+
+    @property
+    def is_cts(self) -> bool:
+        return (
+            self.non_manifold_edges == 0
+            and self.non_manifold_vertices == 0
+            and self.unreferenced_vertices == 0
+            and self.degenerate_faces == 0
+            and self.duplicate_faces == 0
+            and self.oriented
+            and self.F > 0
+        )
+
+    def problems(self) -> list[str]:
+        out = []
+        for name in ("non_manifold_edges", "non_manifold_vertices", "unreferenced_vertices", "degenerate_faces", "duplicate_faces"):
+            if getattr(self, name):
+                out.append(f"{getattr(self, name)} {name.replace('_', ' ')}")
+        if not self.oriented:
+            out.append("inconsistent orientation")
+        return out
+
+
+def analyse(vertices: np.ndarray, faces: np.ndarray) -> MeshTopology:
+    """Count everything the CTS definition needs, from scratch."""
+    v = np.asarray(vertices)
+    f = np.asarray(faces, np.int64)
+    nv = v.shape[0]
+    degenerate = int(((f[:, 0] == f[:, 1]) | (f[:, 1] == f[:, 2]) | (f[:, 0] == f[:, 2])).sum())
+    if f.size:
+        a, b, c = v[f[:, 0]], v[f[:, 1]], v[f[:, 2]]
+        area2 = np.linalg.norm(np.cross(b - a, c - a), axis=1)
+        scale = max(float(np.ptp(v, axis=0).max()), 1e-300)
+        degenerate = int(max(degenerate, (area2 <= 1e-14 * scale * scale).sum()))
+    dup = f.shape[0] - np.unique(np.sort(f, axis=1), axis=0).shape[0]
+    e, ec, _ = edges_of(f)
+    fans = vertex_fans(f, nv)
+    used = np.zeros(nv, bool)
+    used[f.reshape(-1)] = True
+    g = coo_matrix((np.ones(len(e)), (e[:, 0], e[:, 1])), shape=(nv, nv))
+    ncomp, comp = connected_components(g, directed=False)
+    ncomp = int(np.unique(comp[used]).size)
+    nm_edges = int((ec > 2).sum())
+    bl = boundary_loops(f) if nm_edges == 0 else -1
+    V, E, F = int(used.sum()), int(len(e)), int(f.shape[0])
+    chi = V - E + F
+    # chi = sum_i (2 - 2 g_i - b_i)  ->  total genus g = (2 C - b - chi) / 2
+    genus2 = 2 * ncomp - max(bl, 0) - chi
+    return MeshTopology(
+        V=V,
+        E=E,
+        F=F,
+        components=ncomp,
+        boundary_loops=bl,
+        euler=chi,
+        genus=genus2 // 2 if genus2 % 2 == 0 else -1,
+        non_manifold_edges=nm_edges,
+        non_manifold_vertices=int((fans > 1).sum()),
+        unreferenced_vertices=int((~used).sum()),
+        degenerate_faces=degenerate,
+        duplicate_faces=int(dup),
+        oriented=is_consistently_oriented(f),
+    )
+
+
+def orient_faces(faces: np.ndarray, vertices: np.ndarray | None = None) -> np.ndarray:
+    """Faces with a consistent winding per component; with ``vertices``, closed
+    components are turned outward (positive signed volume).  Raises ValueError
+    on a non-manifold or non-orientable mesh.
+
+    Vectorised as connected components of the orientation double cover: node
+    ``f`` is face f as given, node ``f + F`` is f flipped; faces sharing an edge
+    link same-state nodes when the edge runs opposite ways in them, crossed
+    nodes otherwise.
+    """
+    f = np.array(faces, np.int64, copy=True)
+    nf = f.shape[0]
+    e, ec, fe = edges_of(f)
+    if (ec > 2).any():
+        raise ValueError("cannot orient: the mesh has non-manifold edges")
+    he = np.stack([f, np.roll(f, -1, axis=1)], axis=2).reshape(-1, 2)
+    forward = he[:, 0] < he[:, 1]  # direction of each half-edge relative to its sorted edge
+    flat = fe.reshape(-1)
+    owner = np.repeat(np.arange(nf), 3)
+    order = np.argsort(flat, kind="stable")
+    fl, ow, fw = flat[order], owner[order], forward[order]
+    same = np.flatnonzero(fl[1:] == fl[:-1])
+    a, b = ow[same], ow[same + 1]
+    consistent = fw[same] != fw[same + 1]
+    src = np.concatenate([np.where(consistent, a, a), np.where(consistent, a + nf, a + nf)])
+    dst = np.concatenate([np.where(consistent, b, b + nf), np.where(consistent, b + nf, b)])
+    g = coo_matrix((np.ones(src.size), (src, dst)), shape=(2 * nf, 2 * nf))
+    _, lab = connected_components(g, directed=False)
+    if (lab[:nf] == lab[nf:]).any():
+        raise ValueError("cannot orient: the mesh is not orientable")
+    # per component of the cover pick the state that holds the smallest face
+    # index as given; faces whose chosen state is the flipped one get flipped
+    comp_face = np.minimum(lab[:nf], lab[nf:])  # one id per original component
+    root = np.full(lab.max() + 1, nf, np.int64)
+    np.minimum.at(root, comp_face, np.arange(nf))
+    root_state = lab[root[comp_face]]  # the "as given" state of each component's root
+    flip = lab[nf:] == root_state
+    f[flip] = f[flip][:, ::-1]
+    if vertices is not None:
+        v = np.asarray(vertices, np.float64)
+        vol = np.einsum("ij,ij->i", v[f[:, 0]], np.cross(v[f[:, 1]], v[f[:, 2]]))
+        _, comp = np.unique(comp_face, return_inverse=True)
+        nc = comp.max() + 1
+        open_face = (ec[fe] == 1).any(axis=1)
+        comp_open = np.bincount(comp, weights=open_face, minlength=nc) > 0
+        comp_vol = np.bincount(comp, weights=vol, minlength=nc)
+        sel = ((~comp_open) & (comp_vol < 0))[comp]
+        f[sel] = f[sel][:, ::-1]
+    return f
