@@ -130,9 +130,19 @@ def estimate(
         raise ValueError("adapt_iterations must be 0 for now: mesh adaptation is not part of this version")
     timings: dict[str, float] = {}
     t0 = time.perf_counter()
-    pts, faces_in = load_input(data)
-    n = pts.shape[0]
+    pts_in, faces_in = load_input(data)
+    n = pts_in.shape[0]
     k = check_k(k, n)
+    # duplicate points (repeated scans of one spot) are merged: they carry no
+    # surface information and would give zero-length graph edges
+    pts, first, inverse = np.unique(pts_in, axis=0, return_index=True, return_inverse=True)
+    inverse = inverse.reshape(-1)
+    if faces_in is not None:
+        faces_in = inverse[faces_in]
+        faces_in = faces_in[(faces_in[:, 0] != faces_in[:, 1]) & (faces_in[:, 1] != faces_in[:, 2]) & (faces_in[:, 0] != faces_in[:, 2])]
+    if pts.shape[0] < k:
+        raise ValueError(f"k={k} is larger than the number of distinct points ({pts.shape[0]})")
+    check_k(k, pts.shape[0])
     if k < 4:
         raise ValueError(f"k={k} is too small: a closed surface needs at least 4 patches")
     if np.linalg.matrix_rank(pts - pts.mean(0), tol=1e-9 * float(np.ptp(pts, axis=0).max() or 1.0)) < 2:
@@ -200,8 +210,9 @@ def estimate(
     topo = analyse(verts, fan)
     if not topo.is_cts:
         raise RuntimeError(f"internal error: the triangle mesh is not a CTS ({', '.join(topo.problems())})")
-    out_labels = np.full(n, -1, np.int64)
-    out_labels[np.flatnonzero(keep)] = labels
+    distinct_labels = np.full(pts.shape[0], -1, np.int64)
+    distinct_labels[np.flatnonzero(keep)] = labels
+    out_labels = distinct_labels[inverse]
     stats = {
         "V": topo.V,
         "E": topo.E,
@@ -217,6 +228,7 @@ def estimate(
         "junctions_3": int(df.shape[0]),
         "junctions_4": int(_count_four_junctions(df, junctions, cents)),
         "outliers_dropped": n_out + sub["dropped"],
+        "duplicates_merged": int(n - pts.shape[0]),
         "isolated_patches": int(dual.stats.get("isolated_patches", 0)),
         "holes_filled": int(dual.stats.get("filled", 0)),
     }

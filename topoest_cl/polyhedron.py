@@ -92,10 +92,12 @@ def umbrella_candidates(centroids: np.ndarray, normals: np.ndarray, pairs: np.nd
         nxt = np.concatenate([nxt_r[:, 1:], np.full((k, 1), D)], axis=1)
         row_first = nxt_r[:, :1]
         nxt = np.where(nxt >= D, row_first, nxt)
-        return prev, nxt
+        # rows with no active slot point anywhere valid; they are masked out
+        return np.clip(prev, 0, D - 1), np.clip(nxt, 0, D - 1)
 
     def ccw_gap(a_from, a_to):
-        g = a_to - a_from
+        with np.errstate(invalid="ignore"):  # inactive slots hold inf angles
+            g = a_to - a_from
         return np.where(g <= 0, g + two_pi, g)
 
     for _ in range(D):
@@ -241,10 +243,10 @@ def _hole_is_open(loop: np.ndarray, faces: np.ndarray, centroids: np.ndarray, no
     hole_side = (((mid - m) * out).sum(1) > 0).mean() > 0.5
     if not hole_side:
         return bool(edge_open.mean() >= 0.5)
-    un = nrm * np.where(nrm @ nrm[0] < 0, -1.0, 1.0)[:, None]
-    un = un.mean(axis=0)
-    un /= np.linalg.norm(un) + 1e-300
-    return bool(_tangential_gap(mid[None], un[None], tree)[0] > 0.5 * ln.mean())
+    # plain distance here: the middle of a real opening (a cylinder's rim, say)
+    # can lie off the surface, that of a hole in the dual cannot
+    d, _ = tree.query(mid)
+    return bool(d > 0.5 * ln.mean())
 
 
 def _twisted_faces(faces: np.ndarray, votes: np.ndarray) -> np.ndarray:
@@ -318,8 +320,8 @@ def build_dual(
     normals: np.ndarray,
     pairs: np.ndarray,
     points: np.ndarray,
-    max_rounds: int = 12,
-    max_hole: int = 10,
+    max_rounds: int = 40,
+    max_hole: int = 20,
 ) -> Dual:
     """The dual complex of ``K`` patches: centroids ``(K, 3)``, patch normals
     ``(K, 3)``, PAT pairs ``(P, 2)`` and the input ``points (n, 3)`` (to tell

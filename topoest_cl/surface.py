@@ -65,7 +65,7 @@ def _border_from_neighbours(points: np.ndarray, normals: np.ndarray, nb: np.ndar
 class PointSurface(Surface):
     """The surface sampled by an unorganised point cloud."""
 
-    def __init__(self, points: np.ndarray, normals: np.ndarray, k: int = 16, tangent_cut: float = 0.85, length_cut: float = 3.0):
+    def __init__(self, points: np.ndarray, normals: np.ndarray, k: int = 16, tangent_cut: float = 0.5, length_cut: float = 3.0):
         self.points = np.asarray(points, np.float64)
         self.normals = np.asarray(normals, np.float64)
         self.tree = cKDTree(self.points)

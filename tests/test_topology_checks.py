@@ -1,0 +1,74 @@
+"""The independent CTS counting code (topoest_cl.topology) on meshes of known topology."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from conftest import data_file
+from topoest_cl import io
+from topoest_cl.topology import analyse, orient_faces
+
+TETRA_V = np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0], [0, 0, 1]], float)
+TETRA_F = np.array([[0, 2, 1], [0, 1, 3], [0, 3, 2], [1, 2, 3]])
+
+
+def test_tetrahedron_is_closed_genus_0_and_outward():
+    t = analyse(TETRA_V, TETRA_F)
+    assert (t.V, t.E, t.F, t.euler, t.genus, t.boundary_loops, t.components) == (4, 6, 4, 2, 0, 0, 1)
+    assert t.is_cts
+    flipped = TETRA_F[:, ::-1]
+    o = orient_faces(flipped, TETRA_V)
+    np.testing.assert_array_equal(np.sort(o, 1), np.sort(TETRA_F, 1))
+    vol = np.einsum("ij,ij->", TETRA_V[o[:, 0]], np.cross(TETRA_V[o[:, 1]], TETRA_V[o[:, 2]]))
+    assert vol > 0
+
+
+def test_non_manifold_cases_are_counted():
+    v = np.r_[TETRA_V, [[2, 2, 2], [3, 2, 2], [2, 3, 2]]]
+    bowtie = np.r_[TETRA_F, [[0, 4, 5]]]  # a triangle hanging on vertex 0 only... plus an edge
+    t = analyse(v, np.r_[TETRA_F, [[3, 4, 5]]])
+    assert t.non_manifold_vertices == 1 and not t.is_cts
+    t = analyse(v, np.r_[TETRA_F, [[0, 1, 4]]])  # edge 0-1 in three faces
+    assert t.non_manifold_edges == 1 and not t.is_cts
+    t = analyse(v, TETRA_F)
+    assert t.unreferenced_vertices == 3 and not t.is_cts
+    t = analyse(TETRA_V, np.r_[TETRA_F, TETRA_F[:1]])
+    assert t.duplicate_faces == 1
+    bad = TETRA_F.copy()
+    bad[0] = bad[0][::-1]
+    assert not analyse(TETRA_V, bad).oriented
+    assert bowtie.shape == (5, 3)
+
+
+@pytest.mark.parametrize("name,genus,loops", [("rocker-arm.obj", 1, 0), ("fandisk.obj", 0, 0), ("stanford-bunny.obj", 0, 5)])
+def test_reference_meshes(name, genus, loops):
+    v, f = io.read_mesh(data_file(name))
+    rng = np.random.default_rng(0)
+    scrambled = f.copy()
+    flip = rng.random(len(f)) < 0.5
+    scrambled[flip] = scrambled[flip][:, ::-1]
+    o = orient_faces(scrambled, v)
+    t = analyse(v, o)
+    assert t.oriented and t.genus == genus and t.boundary_loops == loops and t.components == 1
+    assert t.non_manifold_edges == 0 and t.non_manifold_vertices == 0
+
+
+def test_moebius_strip_is_not_orientable():
+    n = 12
+    ang = np.linspace(0, 2 * np.pi, n, endpoint=False)
+    v = []
+    for a in ang:
+        for s in (-0.3, 0.3):
+            v.append([(1 + s * np.cos(a / 2)) * np.cos(a), (1 + s * np.cos(a / 2)) * np.sin(a), s * np.sin(a / 2)])
+    v = np.array(v)
+    f = []
+    for i in range(n):
+        a0, a1 = 2 * i, 2 * i + 1
+        if i < n - 1:
+            b0, b1 = 2 * i + 2, 2 * i + 3
+        else:
+            b0, b1 = 1, 0  # the half twist
+        f += [[a0, b0, a1], [a1, b0, b1]]
+    with pytest.raises(ValueError, match="not orientable"):
+        orient_faces(np.array(f))
