@@ -43,3 +43,11 @@ def test_errors_are_one_line_and_nonzero(tmp_path):
     assert r.returncode == 1 and "Traceback" in r.stderr
     r = topoest("demo", "--device", "no-such-device", "--out", str(tmp_path))
     assert r.returncode == 1 and "no OpenCL device matches 'no-such-device'" in r.stderr
+
+
+def test_bench_scripts_run_on_tiny_inputs():
+    bench = Path(__file__).resolve().parents[1] / "bench"
+    for script in ("bench_assign.py", "bench_partition.py", "bench_topology.py"):
+        r = subprocess.run([sys.executable, str(bench / script), "--quick"], capture_output=True, text=True, timeout=600, cwd=bench)
+        assert r.returncode == 0, (script, r.stderr[-2000:])
+        assert "|" in r.stdout

@@ -1,12 +1,12 @@
-"""The sampled surface: a neighbourhood graph of the input, its border, and the
+"""The sampled surface: a neighbourhood graph of the input and the
 perpendicular projection onto it.
 
 * :class:`PointSurface` (unorganised points): symmetric k-nearest-neighbour
-  graph whose edges are cut where they run along the normals (across a thin
-  part) or are much longer than the local spacing; projection onto a local
-  quadric fit of the nearest input points.
-* :class:`MeshSurface` (dense mesh): the mesh's own edges, its boundary edges
-  as border, and the closest point on the mesh (open3d ``RaycastingScene``).
+  graph whose edges are cut where they run along the normals at both ends
+  (across a thin part) or are much longer than the local spacing; projection
+  onto a local quadric fit of the nearest input points.
+* :class:`MeshSurface` (dense mesh): the mesh's own edges and the closest
+  point on the mesh (open3d ``RaycastingScene``).
 """
 
 from __future__ import annotations
@@ -18,13 +18,12 @@ from scipy.spatial import cKDTree
 
 
 class Surface:
-    """Common interface: ``points (n, 3)``, ``normals (n, 3)``, ``edges (m, 2)``,
-    ``border (n,) bool`` and :meth:`project`."""
+    """Common interface: ``points (n, 3)``, ``normals (n, 3)``, ``edges (m, 2)``
+    and :meth:`project`."""
 
     points: np.ndarray
     normals: np.ndarray
     edges: np.ndarray
-    border: np.ndarray
     is_mesh: bool = False
 
     def project(self, queries: np.ndarray, allowed: np.ndarray | None = None, labels: np.ndarray | None = None) -> np.ndarray:
@@ -37,29 +36,6 @@ class Surface:
 
     def restrict(self, keep: np.ndarray) -> "Surface":
         raise NotImplementedError
-
-
-def _border_from_neighbours(points: np.ndarray, normals: np.ndarray, nb: np.ndarray, valid: np.ndarray, gap_deg: float = 110.0) -> np.ndarray:
-    """A point is on the data border when its neighbours, seen in its tangent
-    plane, leave an angular gap wider than ``gap_deg``."""
-    n = normals
-    a = np.where(np.abs(n[:, 0]) < 0.9, 1.0, 0.0)
-    ref = np.stack([a, 1.0 - a, np.zeros_like(a)], 1)
-    e1 = np.cross(n, ref)
-    e1 /= np.linalg.norm(e1, axis=1, keepdims=True)
-    e2 = np.cross(n, e1)
-    d = points[nb] - points[:, None, :]
-    ang = np.arctan2(np.einsum("ijk,ik->ij", d, e2), np.einsum("ijk,ik->ij", d, e1))
-    ang = np.where(valid, ang, np.inf)
-    ang.sort(axis=1)
-    cnt = valid.sum(axis=1)
-    big = np.where(np.isfinite(ang), ang, np.nan)
-    gaps = np.diff(big, axis=1)
-    first = big[:, 0]
-    last = big[np.arange(len(big)), np.maximum(cnt - 1, 0)]
-    wrap = first + 2 * np.pi - last
-    maxgap = np.fmax(np.nanmax(np.where(np.isnan(gaps), -np.inf, gaps), axis=1), wrap)
-    return (maxgap > np.deg2rad(gap_deg)) | (cnt < 3)
 
 
 class PointSurface(Surface):
@@ -85,9 +61,9 @@ class PointSurface(Surface):
         ok &= ln <= length_cut * np.minimum(self.spacing[:, None], self.spacing[nb])
         ii = np.repeat(np.arange(n), nb.shape[1])[ok.reshape(-1)]
         jj = nb.reshape(-1)[ok.reshape(-1)]
-        e = np.sort(np.stack([ii, jj], 1), axis=1)
-        self.edges = np.unique(e[e[:, 0] != e[:, 1]], axis=0)
-        self.border = _border_from_neighbours(self.points, self.normals, nb, ok)
+        lo, hi = np.minimum(ii, jj), np.maximum(ii, jj)
+        key = np.unique((lo * n + hi)[lo != hi])  # 1-D keys: far faster than unique rows
+        self.edges = np.stack([key // n, key % n], 1)
 
     def restrict(self, keep: np.ndarray) -> "PointSurface":
         return PointSurface(self.points[keep], self.normals[keep])
@@ -151,8 +127,6 @@ class MeshSurface(Surface):
         self.normals = np.asarray(normals, np.float64)
         e, c, _ = edges_of(self.faces)
         self.edges = e
-        self.border = np.zeros(self.points.shape[0], bool)
-        self.border[e[c == 1].reshape(-1)] = True
         self._scene = None
 
     def restrict(self, keep: np.ndarray) -> "MeshSurface":
@@ -174,6 +148,5 @@ class MeshSurface(Surface):
         q = np.asarray(queries, np.float64)
         if q.shape[0] == 0:
             return q.copy()
-        # float32 scene: work relative to the mesh centre for accuracy
         res = self._scene.compute_closest_points(o3d.core.Tensor(q.astype(np.float32)))
         return res["points"].numpy().astype(np.float64)
