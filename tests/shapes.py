@@ -5,11 +5,6 @@ from __future__ import annotations
 import numpy as np
 
 
-def _even(n: int, seed: int, sampler, area_density=None) -> np.ndarray:
-    rng = np.random.default_rng(seed)
-    return sampler(rng, n)
-
-
 def sphere(n: int = 12000, seed: int = 0) -> np.ndarray:
     rng = np.random.default_rng(seed)
     p = rng.normal(size=(n, 3))
@@ -59,9 +54,9 @@ def thin_plate(n: int = 24000, seed: int = 0, size: float = 100.0, thickness: fl
 
 
 def double_torus(n: int = 24000, seed: int = 0) -> np.ndarray:
-    """Genus 2: samples of the implicit surface f = 0 with
-    f = ((x^2 + y^2)^2 - x^2 + y^2)^2 ... here: a smoothed union of two tori,
-    obtained by projecting random points onto the level set by Newton steps."""
+    """Genus 2: the level set f_a * f_b = 0.02 of two touching tori's implicit
+    functions (a smoothed union), sampled by Newton-projecting random points
+    and thinned to one point per small voxel for a roughly even density."""
     rng = np.random.default_rng(seed)
 
     def f_and_grad(p):

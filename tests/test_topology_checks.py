@@ -26,8 +26,7 @@ def test_tetrahedron_is_closed_genus_0_and_outward():
 
 def test_non_manifold_cases_are_counted():
     v = np.r_[TETRA_V, [[2, 2, 2], [3, 2, 2], [2, 3, 2]]]
-    bowtie = np.r_[TETRA_F, [[0, 4, 5]]]  # a triangle hanging on vertex 0 only... plus an edge
-    t = analyse(v, np.r_[TETRA_F, [[3, 4, 5]]])
+    t = analyse(v, np.r_[TETRA_F, [[3, 4, 5]]])  # a triangle hanging on vertex 3 only
     assert t.non_manifold_vertices == 1 and not t.is_cts
     t = analyse(v, np.r_[TETRA_F, [[0, 1, 4]]])  # edge 0-1 in three faces
     assert t.non_manifold_edges == 1 and not t.is_cts
@@ -38,7 +37,6 @@ def test_non_manifold_cases_are_counted():
     bad = TETRA_F.copy()
     bad[0] = bad[0][::-1]
     assert not analyse(TETRA_V, bad).oriented
-    assert bowtie.shape == (5, 3)
 
 
 @pytest.mark.parametrize("name,genus,loops", [("rocker-arm.obj", 1, 0), ("fandisk.obj", 0, 0), ("stanford-bunny.obj", 0, 5)])

@@ -190,9 +190,9 @@ def estimate(
     if not used.all():
         labels = _merge_unused(labels, used, pairs, support)
     df = dual.faces
-    allowed = df
-    junction_q = cents[df].mean(axis=1)
-    junctions = surface.project(junction_q, allowed=allowed, labels=labels)
+    # the junction is the mid-point of its three centroids, projected using
+    # only those patches' points (never the far side of a thin part)
+    junctions = surface.project(cents[df].mean(axis=1), allowed=df, labels=labels)
     cproj = surface.project(cents, allowed=np.arange(kk)[:, None], labels=labels)
     fan = fan_triangulate(df, kk)
     verts = np.concatenate([cproj, junctions])

@@ -137,9 +137,10 @@ def umbrella_candidates(centroids: np.ndarray, normals: np.ndarray, pairs: np.nd
     # the two neighbours must be adjacent themselves
     pk = np.sort(_pair_keys(pairs[:, 0], pairs[:, 1], k))
     key = _pair_keys(a, b, k)
-    pos = np.clip(np.searchsorted(pk, key), 0, max(pk.size - 1, 0))
-    adj = pk.size > 0 and True
-    ok = (pk[pos] == key) if adj else np.zeros(key.size, bool)
+    if pk.size == 0:
+        return np.zeros((0, 3), np.int64)
+    pos = np.clip(np.searchsorted(pk, key), 0, pk.size - 1)
+    ok = pk[pos] == key
     return np.stack([r[ok], a[ok], b[ok]], 1)
 
 
