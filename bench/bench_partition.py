@@ -17,8 +17,6 @@ import subprocess
 import sys
 import time
 
-import numpy as np
-
 from _common import DATA, best_of, peak_rss_mb, rocker_arm, sample_surface
 from topoest_cl import io, partition
 

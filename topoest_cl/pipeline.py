@@ -16,7 +16,7 @@ from .partition import partition
 from .polyhedron import build_dual
 from .subcluster import subcluster
 from .surface import MeshSurface, PointSurface, Surface
-from .topology import analyse, orient_faces
+from .topology import analyse, face_adjacency, orient_faces
 from .triangulation import fan_triangulate, patch_polygons
 from .validate import MIN_POINTS_PER_PATCH, as_points, check_k
 
@@ -268,16 +268,9 @@ def _count_four_junctions(dual_faces: np.ndarray, junctions: np.ndarray, cents: 
     coincide (closer than a fifth of the mean patch spacing): four patches
     meeting at one place, represented as two triangles split along the
     Delaunay diagonal."""
-    from .topology import edges_of
-
-    e, c, fe = edges_of(dual_faces)
-    flat = fe.reshape(-1)
-    owner = np.repeat(np.arange(dual_faces.shape[0]), 3)
-    o = np.argsort(flat, kind="stable")
-    fl, ow = flat[o], owner[o]
-    same = np.flatnonzero(fl[1:] == fl[:-1])
-    if same.size == 0:
+    e, _, fa, fb, _ = face_adjacency(dual_faces)
+    if fa.size == 0:
         return 0
-    d = np.linalg.norm(junctions[ow[same]] - junctions[ow[same + 1]], axis=1)
+    d = np.linalg.norm(junctions[fa] - junctions[fb], axis=1)
     spacing = np.linalg.norm(cents[e[:, 0]] - cents[e[:, 1]], axis=1).mean()
     return int((d < 0.2 * spacing).sum())

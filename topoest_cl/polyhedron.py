@@ -20,7 +20,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .adjacency import neighbour_lists
-from .topology import analyse, edges_of, orient_faces, vertex_fans
+from .topology import analyse, edges_of, face_adjacency, orient_faces, vertex_fans
 
 
 @dataclass
@@ -66,8 +66,6 @@ def umbrella_candidates(centroids: np.ndarray, normals: np.ndarray, pairs: np.nd
     ang = np.where(valid, np.arctan2(y, x), np.inf)
     order = np.argsort(ang, axis=1)
     NB = np.take_along_axis(NB, order, 1)
-    x = np.take_along_axis(x, order, 1)
-    y = np.take_along_axis(y, order, 1)
     ang = np.take_along_axis(ang, order, 1)
     active = NB >= 0
     rows = np.arange(k)[:, None]
@@ -103,17 +101,10 @@ def umbrella_candidates(centroids: np.ndarray, normals: np.ndarray, pairs: np.nd
     for _ in range(D):
         cnt = active.sum(axis=1)
         prev, nxt = neighbours_in_cycle(active)
-        px, py = x[rows, prev], y[rows, prev]
-        nx_, ny_ = x[rows, nxt], y[rows, nxt]
         gap_total = ccw_gap(ang[rows, prev], ang[rows, nxt])
         gp = ccw_gap(ang[rows, prev], ang)
         gn = ccw_gap(ang, ang[rows, nxt])
-        # angle at prev in triangle (0, prev, t) and at next in (0, t, next)
-        def angle_at(ax, ay, bx, by, cx, cy):
-            ux, uy, vx, vy = bx - ax, by - ay, cx - ax, cy - ay
-            return np.arctan2(np.abs(ux * vy - uy * vx), ux * vx + uy * vy)
-
-        # the opposite angles in 3-D, so that both ends of a spoke judge it alike
+        # angles at prev in (0, prev, t) and at next in (0, t, next), in 3-D, so that both ends of a spoke judge it alike
         P3, N3, T3 = d3[rows, prev], d3[rows, nxt], d3
         a1 = angle3(-P3, T3 - P3)
         a2 = angle3(-N3, T3 - N3)
@@ -258,13 +249,7 @@ def _twisted_faces(faces: np.ndarray, votes: np.ndarray) -> np.ndarray:
     from scipy.sparse.csgraph import breadth_first_order
 
     nf = faces.shape[0]
-    e, c, fe = edges_of(faces)
-    flat = fe.reshape(-1)
-    owner = np.repeat(np.arange(nf), 3)
-    o = np.argsort(flat, kind="stable")
-    fl, ow = flat[o], owner[o]
-    same = np.flatnonzero(fl[1:] == fl[:-1])
-    a, b = ow[same], ow[same + 1]
+    _, _, a, b, _ = face_adjacency(faces)
     g = coo_matrix((np.ones(a.size), (a, b)), shape=(nf, nf)).tocsr()
     g = g + g.T
     state = np.zeros(nf, np.int8)  # 0 unknown, +1 as given, -1 flipped

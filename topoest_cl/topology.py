@@ -25,6 +25,23 @@ def edges_of(faces: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     return uniq, counts, inv.reshape(-1, 3)
 
 
+def face_adjacency(faces: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Pairs of faces across a shared edge.
+
+    Returns the unique edges ``(E, 2)`` and, per pair ``(P,)``: the shared
+    edge's index, the two faces, and the two half-edge ids (``3 * face +
+    corner``, the half-edge running from that corner to the next).  An edge in
+    more than two faces gives a pair for each consecutive two of them.
+    """
+    e, _, fe = edges_of(faces)
+    flat = fe.reshape(-1)
+    order = np.argsort(flat, kind="stable")
+    fl = flat[order]
+    same = np.flatnonzero(fl[1:] == fl[:-1])
+    ha, hb = order[same], order[same + 1]
+    return e, fl[same], ha // 3, hb // 3, np.stack([ha, hb], 1)
+
+
 def boundary_loops(faces: np.ndarray) -> int:
     """Number of boundary loops (cycles of edges used by one face); assumes the
     mesh is vertex-manifold, so that boundary vertices have two boundary edges."""
@@ -56,7 +73,7 @@ def vertex_fans(faces: np.ndarray, n_vertices: int) -> np.ndarray:
     ef, ff = ef[order], ff[order]
     starts = np.flatnonzero(np.r_[True, ef[1:] != ef[:-1]])
     counts = np.diff(np.r_[starts, ef.size])
-    pairs_a, pairs_b = [], []
+    pairs_a = []
     for m in np.unique(counts):
         if m < 2:
             continue
@@ -187,13 +204,8 @@ def orient_faces(faces: np.ndarray, vertices: np.ndarray | None = None) -> np.nd
         raise ValueError("cannot orient: the mesh has non-manifold edges")
     he = np.stack([f, np.roll(f, -1, axis=1)], axis=2).reshape(-1, 2)
     forward = he[:, 0] < he[:, 1]  # direction of each half-edge relative to its sorted edge
-    flat = fe.reshape(-1)
-    owner = np.repeat(np.arange(nf), 3)
-    order = np.argsort(flat, kind="stable")
-    fl, ow, fw = flat[order], owner[order], forward[order]
-    same = np.flatnonzero(fl[1:] == fl[:-1])
-    a, b = ow[same], ow[same + 1]
-    consistent = fw[same] != fw[same + 1]
+    _, _, a, b, hh = face_adjacency(f)
+    consistent = forward[hh[:, 0]] != forward[hh[:, 1]]
     src = np.concatenate([np.where(consistent, a, a), np.where(consistent, a + nf, a + nf)])
     dst = np.concatenate([np.where(consistent, b, b + nf), np.where(consistent, b + nf, b)])
     g = coo_matrix((np.ones(src.size), (src, dst)), shape=(2 * nf, 2 * nf))

@@ -10,21 +10,15 @@ from __future__ import annotations
 
 import numpy as np
 
-from .topology import edges_of, orient_faces
+from .topology import face_adjacency
 
 
 def fan_triangulate(dual_faces: np.ndarray, k: int) -> np.ndarray:
     """Dual triangles ``(J, 3)`` over ``k`` patches -> fan triangles ``(T, 3)``
     indexing ``[patch 0..k-1, junction k..k+J-1]``."""
-    e, c, fe = edges_of(dual_faces)
-    nf = dual_faces.shape[0]
-    flat = fe.reshape(-1)
-    owner = np.repeat(np.arange(nf), 3)
-    o = np.argsort(flat, kind="stable")
-    fl, ow = flat[o], owner[o]
-    same = np.flatnonzero(fl[1:] == fl[:-1])
-    ed = e[fl[same]]
-    t1, t2 = ow[same] + k, ow[same + 1] + k
+    e, shared, fa, fb, _ = face_adjacency(dual_faces)
+    ed = e[shared]
+    t1, t2 = fa + k, fb + k
     return np.concatenate([np.stack([ed[:, 0], t1, t2], 1), np.stack([ed[:, 1], t2, t1], 1)])
 
 
@@ -32,7 +26,6 @@ def patch_polygons(dual_faces: np.ndarray, k: int) -> list[np.ndarray]:
     """For each patch, its junction vertex ids (k + dual face index) in cyclic
     order around it (an open chain for a patch on the border)."""
     f = np.asarray(dual_faces, np.int64)
-    nf = f.shape[0]
     # half-edge v->w of face t; the face after t around v holds v->(third corner of t)
     nxt_face: dict[tuple[int, int], int] = {}
     for t, (a, b, c) in enumerate(f.tolist()):
