@@ -37,8 +37,18 @@ def assert_cts(r, genus=None, loops=None, components=1):
     if t.boundary_loops == 0 and t.components == 1:
         vol = np.einsum("ij,ij->", v[f[:, 0]], np.cross(v[f[:, 1]], v[f[:, 2]]))
         assert vol > 0, "closed surface not oriented outward"
-    # every patch polygon is a chain of distinct junctions around its centroid
-    assert len(r.polygons) == r.stats["patches"]
+    # the polyhedral model: polygon i is a chain of distinct junctions around
+    # mesh vertex i (the centroid of patch i), each step a fan triangle
+    assert len(r.polygons) == r.stats["patches"] == len(r.centroids)
+    np.testing.assert_array_equal(v[: len(r.centroids)], r.centroids)
+    faces = set(map(tuple, np.sort(f, 1).tolist()))
+    for i, poly in enumerate(r.polygons):
+        assert len(poly) >= 2 and len(set(poly.tolist())) == len(poly)
+        steps = np.sort(np.c_[np.full(len(poly) - 1, i), poly[:-1], poly[1:]], 1)
+        assert all(tuple(x) in faces for x in steps.tolist())
+    # every input point belongs to a patch, but for the counted outliers
+    assert r.labels.max() < len(r.polygons)
+    assert (r.labels < 0).sum() == r.stats["outliers_dropped"] + r.stats["unmeshed_points"] or r.stats["duplicates_merged"]
     return t
 
 

@@ -9,6 +9,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from .topology import row_keys
+
 
 def patch_adjacency(labels: np.ndarray, edges: np.ndarray, min_edges: int = 2) -> tuple[np.ndarray, np.ndarray]:
     """labels ``(n,)`` (-1 ignored), graph edges ``(m, 2)`` -> adjacent patch pairs
@@ -18,7 +20,8 @@ def patch_adjacency(labels: np.ndarray, edges: np.ndarray, min_edges: int = 2) -
     p = np.sort(np.stack([la[m], lb[m]], 1), axis=1)
     if p.size == 0:
         return np.zeros((0, 2), np.int64), np.zeros(0, np.int64)
-    pairs, cnt = np.unique(p, axis=0, return_counts=True)
+    _, first, cnt = np.unique(row_keys(p), return_index=True, return_counts=True)
+    pairs = p[first]
     keep = cnt >= min_edges
     return pairs[keep].astype(np.int64), cnt[keep].astype(np.int64)
 

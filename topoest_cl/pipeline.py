@@ -135,8 +135,7 @@ def estimate(
     k = check_k(k, n)
     # duplicate points (repeated scans of one spot) are merged: they carry no
     # surface information and would give zero-length graph edges
-    pts, first, inverse = np.unique(pts_in, axis=0, return_index=True, return_inverse=True)
-    inverse = inverse.reshape(-1)
+    pts, inverse = _unique_rows(pts_in)
     if faces_in is not None:
         faces_in = inverse[faces_in]
         faces_in = faces_in[(faces_in[:, 0] != faces_in[:, 1]) & (faces_in[:, 1] != faces_in[:, 2]) & (faces_in[:, 0] != faces_in[:, 2])]
@@ -185,10 +184,6 @@ def estimate(
     timings["polyhedron"] = time.perf_counter() - t0
 
     t0 = time.perf_counter()
-    used = np.zeros(kk, bool)
-    used[dual.faces.reshape(-1)] = True
-    if not used.all():
-        labels = _merge_unused(labels, used, pairs, support)
     df = dual.faces
     # the junction is the mid-point of its three centroids, projected using
     # only those patches' points (never the far side of a thin part)
@@ -196,7 +191,6 @@ def estimate(
     cproj = surface.project(cents, allowed=np.arange(kk)[:, None], labels=labels)
     fan = fan_triangulate(df, kk)
     verts = np.concatenate([cproj, junctions])
-    # drop patches that no junction reaches (none in a clean run; counted)
     vmap = np.full(verts.shape[0], -1, np.int64)
     vused = np.zeros(verts.shape[0], bool)
     vused[fan.reshape(-1)] = True
@@ -204,7 +198,17 @@ def estimate(
     verts = verts[vused]
     fan = vmap[fan]
     fan = orient_faces(fan, verts)
-    polys = [vmap[p] for p, u in zip(patch_polygons(df, kk), used) if u]
+    # a patch whose centroid no fan triangle uses (isolated in the dual, or on
+    # the border with a single junction) hands its points to a neighbour; then patch
+    # ids are renumbered so that patch i is mesh vertex i, polygon i, centroid i
+    kept = vused[:kk]
+    if not kept.all():
+        labels = _merge_unused(labels, kept, pairs, support)
+    unmeshed = int(((labels >= 0) & ~kept[np.maximum(labels, 0)]).sum())
+    labels = np.where((labels >= 0) & kept[np.maximum(labels, 0)], labels, -1)
+    pid = np.cumsum(kept) - 1
+    labels = np.where(labels >= 0, pid[np.maximum(labels, 0)], -1)
+    polys = [vmap[p] for p, u in zip(patch_polygons(df, kk), kept) if u]
     timings["mesh"] = time.perf_counter() - t0
 
     topo = analyse(verts, fan)
@@ -221,19 +225,20 @@ def estimate(
         "boundary_loops": topo.boundary_loops,
         "components": topo.components,
         "euler": topo.euler,
-        "patches": int(used.sum()),
+        "patches": int(kept.sum()),
         "patches_before_subclustering": k,
         "subclusters_split": sub["split"],
         "subclusters_merged": sub["merged"],
         "junctions_3": int(df.shape[0]),
         "junctions_4": int(_count_four_junctions(df, junctions, cents)),
         "outliers_dropped": n_out + sub["dropped"],
+        "unmeshed_points": unmeshed,
         "duplicates_merged": int(n - pts.shape[0]),
         "isolated_patches": int(dual.stats.get("isolated_patches", 0)),
         "holes_filled": int(dual.stats.get("filled", 0)),
     }
     timings["total"] = sum(v for key, v in timings.items())
-    centroids_out = cproj[used]
+    centroids_out = cproj[kept]
     return TopologyResult(
         vertices=verts,
         faces=fan.astype(np.int64),
@@ -245,9 +250,22 @@ def estimate(
     )
 
 
+def _unique_rows(points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Distinct rows of ``(n, 3)`` (lexicographic order) and, per input row,
+    the index of its distinct row; a lexsort, much faster than unique(axis=0)."""
+    order = np.lexsort(points.T[::-1])
+    srt = points[order]
+    new = np.r_[True, (srt[1:] != srt[:-1]).any(axis=1)]
+    ids = np.cumsum(new) - 1
+    inverse = np.empty(points.shape[0], np.int64)
+    inverse[order] = ids
+    return srt[new], inverse
+
+
 def _merge_unused(labels: np.ndarray, used: np.ndarray, pairs: np.ndarray, support: np.ndarray) -> np.ndarray:
-    """Points of patches that no junction reaches go to their best-supported
-    neighbouring patch that is part of the mesh, so no region is lost."""
+    """Points of patches without a mesh vertex go to their best-supported
+    neighbouring patch that has one (through chains of such patches, too);
+    points of a piece with no such neighbour keep their unused label."""
     a = np.concatenate([pairs[:, 0], pairs[:, 1]])
     b = np.concatenate([pairs[:, 1], pairs[:, 0]])
     w = np.concatenate([support, support])
@@ -257,8 +275,14 @@ def _merge_unused(labels: np.ndarray, used: np.ndarray, pairs: np.ndarray, suppo
     aa, bb = a[m][o], b[m][o]
     first = np.r_[True, aa[1:] != aa[:-1]] if aa.size else np.zeros(0, bool)
     target[aa[first]] = bb[first]
+    # follow chains: an unused patch next to an unused patch with a target
+    for _ in range(used.size):
+        m2 = ~used[a] & ~used[b] & (target[a] < 0) & (target[b] >= 0)
+        if not m2.any():
+            break
+        target[a[m2]] = target[b[m2]]
     out = labels.copy()
-    sel = (labels >= 0) & ~used[np.maximum(labels, 0)]
+    sel = (labels >= 0) & ~used[np.maximum(labels, 0)] & (target[np.maximum(labels, 0)] >= 0)
     out[sel] = target[labels[sel]]
     return out
 

@@ -14,6 +14,8 @@ import numpy as np
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
 
+from .topology import row_keys
+
 
 def subcluster(labels: np.ndarray, edges: np.ndarray, min_size: int, max_rounds: int = 8) -> tuple[np.ndarray, dict]:
     """Split patches into their connected pieces of the graph ``edges (m, 2)``.
@@ -66,8 +68,9 @@ def subcluster(labels: np.ndarray, edges: np.ndarray, min_size: int, max_rounds:
             src, tgt = src[m], tgt[m]
             target = np.full(csize.size, -1, np.int64)
             if src.size:
-                key = np.unique(np.stack([src, tgt], 1), axis=0, return_counts=True)
-                pairs, cnt = key
+                st = np.stack([src, tgt], 1)
+                _, first, cnt = np.unique(row_keys(st), return_index=True, return_counts=True)
+                pairs = st[first]
                 o = np.lexsort((-cnt, pairs[:, 0]))
                 pairs = pairs[o]
                 f = np.r_[True, pairs[1:, 0] != pairs[:-1, 0]]

@@ -14,15 +14,30 @@ from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
 
 
+def row_keys(rows: np.ndarray) -> np.ndarray:
+    """One int64 key per row of a non-negative integer array ``(m, c)``, equal
+    keys for equal rows: 1-D uniques are far faster than ``np.unique(axis=0)``."""
+    r = np.asarray(rows, np.int64)
+    if r.shape[0] == 0:
+        return np.zeros(0, np.int64)
+    base = int(r.max()) + 1
+    if base ** r.shape[1] >= 2**63:
+        raise OverflowError("rows too large for int64 keys")
+    key = r[:, 0].copy()
+    for c in range(1, r.shape[1]):
+        key = key * base + r[:, c]
+    return key
+
+
 def edges_of(faces: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Unique undirected edges ``(E, 2)`` (sorted pairs), the number of faces on
     each ``(E,)``, and for each face corner its edge index ``(F, 3)`` (edge
     ``t`` of face ``f`` joins corners ``t`` and ``t + 1``)."""
     f = np.asarray(faces, np.int64)
     he = np.stack([f, np.roll(f, -1, axis=1)], axis=2).reshape(-1, 2)
-    key = np.sort(he, axis=1)
-    uniq, inv, counts = np.unique(key, axis=0, return_inverse=True, return_counts=True)
-    return uniq, counts, inv.reshape(-1, 3)
+    pair = np.sort(he, axis=1)
+    _, first, inv, counts = np.unique(row_keys(pair), return_index=True, return_inverse=True, return_counts=True)
+    return pair[first], counts, inv.reshape(-1, 3)
 
 
 def face_adjacency(faces: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
@@ -94,15 +109,16 @@ def vertex_fans(faces: np.ndarray, n_vertices: int) -> np.ndarray:
     g = coo_matrix((np.ones(a_i.size), (a_i, b_i)), shape=(m, m))
     _, comp = connected_components(g, directed=False)
     comp_v = ids // nf
-    uniq_pairs = np.unique(np.stack([comp_v, comp], 1), axis=0)
-    return np.bincount(uniq_pairs[:, 0], minlength=n_vertices)
+    uniq_pairs = np.unique(row_keys(np.stack([comp_v, comp], 1)))
+    base = max(int(comp_v.max()), int(comp.max())) + 1 if comp.size else 1
+    return np.bincount(uniq_pairs // base, minlength=n_vertices)
 
 
 def is_consistently_oriented(faces: np.ndarray) -> bool:
     """Every interior edge is traversed once in each direction."""
     f = np.asarray(faces, np.int64)
     he = np.stack([f, np.roll(f, -1, axis=1)], axis=2).reshape(-1, 2)
-    return np.unique(he, axis=0).shape[0] == he.shape[0]
+    return np.unique(row_keys(he)).size == he.shape[0]
 
 
 @dataclass
@@ -156,7 +172,7 @@ def analyse(vertices: np.ndarray, faces: np.ndarray) -> MeshTopology:
         area2 = np.linalg.norm(np.cross(b - a, c - a), axis=1)
         scale = max(float(np.ptp(v, axis=0).max()), 1e-300)
         degenerate = int(max(degenerate, (area2 <= 1e-14 * scale * scale).sum()))
-    dup = f.shape[0] - np.unique(np.sort(f, axis=1), axis=0).shape[0]
+    dup = f.shape[0] - np.unique(row_keys(np.sort(f, axis=1))).size
     e, ec, _ = edges_of(f)
     fans = vertex_fans(f, nv)
     used = np.zeros(nv, bool)

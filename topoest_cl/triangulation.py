@@ -26,39 +26,42 @@ def patch_polygons(dual_faces: np.ndarray, k: int) -> list[np.ndarray]:
     """For each patch, its junction vertex ids (k + dual face index) in cyclic
     order around it (an open chain for a patch on the border)."""
     f = np.asarray(dual_faces, np.int64)
-    # half-edge v->w of face t; the face after t around v holds v->(third corner of t)
-    nxt_face: dict[tuple[int, int], int] = {}
-    for t, (a, b, c) in enumerate(f.tolist()):
-        nxt_face[(a, b)] = t
-        nxt_face[(b, c)] = t
-        nxt_face[(c, a)] = t
-    around: list[list[int]] = [[] for _ in range(k)]
-    for t, row in enumerate(f.tolist()):
-        for v in row:
-            around[v].append(t)
+    nf = f.shape[0]
+    # incidence (face t, corner c) with vertex v = f[t, c]; the corner before v
+    # is w = f[t, c - 1] (half-edge w->v), and the next face around v is the
+    # one holding the half-edge v->w, i.e. the twin across edge (v, w)
+    v = f.reshape(-1)
+    w = np.roll(f, 1, axis=1).reshape(-1)
+    he_from, he_to = f.reshape(-1), np.roll(f, -1, axis=1).reshape(-1)  # half-edge of incidence: v -> next
+    base = max(k, int(f.max()) + 1 if nf else 1)
+    keys = he_from * base + he_to
+    order = np.argsort(keys)
+    want = v * base + w
+    pos = np.clip(np.searchsorted(keys[order], want), 0, max(keys.size - 1, 0))
+    hit = keys[order][pos] == want
+    succ_face = np.where(hit, order[pos] // 3, -1)
+    # successor as an incidence: the corner of v in that face
+    succ = np.full(v.size, -1, np.int64)
+    ok = succ_face >= 0
+    corner = (f[succ_face[ok]] == v[ok][:, None]).argmax(axis=1)
+    succ[ok] = succ_face[ok] * 3 + corner
+    has_pred = np.zeros(v.size, bool)
+    has_pred[succ[ok]] = True
+    by_vertex = np.argsort(v, kind="stable")
+    starts_at = np.searchsorted(v[by_vertex], np.arange(k + 1))
+    succ_l, pred_l, byv = succ.tolist(), has_pred.tolist(), by_vertex.tolist()
     polys = []
-    for v in range(k):
-        ts = around[v]
-        if not ts:
+    for p in range(k):
+        inc = byv[starts_at[p] : starts_at[p + 1]]
+        if not inc:
             polys.append(np.zeros(0, np.int64))
             continue
-        def step(t: int) -> int | None:
-            a, b, c = f[t].tolist()
-            w = {a: c, b: a, c: b}[v]  # corner before v in t: half-edge w->v
-            return nxt_face.get((v, w))  # the face with v->w lies on the other side of edge (v, w)
-        # for an open fan, start where stepping backwards is impossible
-        start = ts[0]
-        back = {}
-        for t in ts:
-            s = step(t)
-            if s is not None:
-                back[s] = t
-        starts = [t for t in ts if t not in back]
-        start = starts[0] if starts else ts[0]
+        # an open fan starts where no face precedes
+        start = next((i for i in inc if not pred_l[i]), inc[0])
         seq = [start]
-        cur = step(start)
-        while cur is not None and cur != start and len(seq) <= len(ts):
+        cur = succ_l[start]
+        while cur >= 0 and cur != start and len(seq) < len(inc):
             seq.append(cur)
-            cur = step(cur)
-        polys.append(np.array(seq, np.int64) + k)
+            cur = succ_l[cur]
+        polys.append(np.array(seq, np.int64) // 3 + k)
     return polys
