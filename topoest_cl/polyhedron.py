@@ -225,20 +225,23 @@ def _tangential_gap(probe: np.ndarray, nrm: np.ndarray, tree) -> np.ndarray:
 
 
 def _hole_is_open(loop: np.ndarray, faces: np.ndarray, centroids: np.ndarray, normals: np.ndarray, tree) -> bool:
-    """Is a hole of the dual an opening of the data?  Probe the surface beyond
-    each boundary edge (0.75 x its length, away from its triangle) and, for a
-    small loop, at the middle of the hole when that lies on the hole side of
-    the edges; the hole is real when the data is missing there."""
+    """Is a hole of the dual an opening of the data?  It is filled only when
+    input points lie near its middle (the middle of a real opening, such as a
+    cylinder's rim, is off the surface) and the data goes on past its edges:
+    at its middle when that lies on the hole side of most of its edges, else
+    (a hole folded over a thin part's edge) beyond most of its edges, probed
+    in their tangent planes 0.75 x the edge length away from their triangles.
+    """
     m, ln, nrm, out = _loop_edge_frames(loop, faces, centroids, normals)
-    edge_open = _tangential_gap(m + out * (0.75 * ln)[:, None], nrm, tree) > 0.3 * ln
     mid = centroids[loop].mean(axis=0)
+    d_mid, _ = tree.query(mid)
+    if d_mid > 0.5 * ln.mean():
+        return True
     hole_side = (((mid - m) * out).sum(1) > 0).mean() > 0.5
-    if not hole_side:
-        return bool(edge_open.mean() >= 0.5)
-    # plain distance here: the middle of a real opening (a cylinder's rim, say)
-    # can lie off the surface, that of a hole in the dual cannot
-    d, _ = tree.query(mid)
-    return bool(d > 0.5 * ln.mean())
+    if hole_side:
+        return False
+    edge_open = _tangential_gap(m + out * (0.75 * ln)[:, None], nrm, tree) > 0.3 * ln
+    return bool(edge_open.mean() >= 0.5)
 
 
 def _twisted_faces(faces: np.ndarray, votes: np.ndarray) -> np.ndarray:

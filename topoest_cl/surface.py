@@ -64,18 +64,14 @@ class PointSurface(Surface):
         lo, hi = np.minimum(ii, jj), np.maximum(ii, jj)
         key = np.unique((lo * n + hi)[lo != hi])  # 1-D keys: far faster than unique rows
         self.edges = np.stack([key // n, key % n], 1)
+        self._fits: tuple[np.ndarray, ...] | None = None
 
     def restrict(self, keep: np.ndarray) -> "PointSurface":
         return PointSurface(self.points[keep], self.normals[keep])
 
-    def project(self, queries: np.ndarray, allowed: np.ndarray | None = None, labels: np.ndarray | None = None, m: int = 16) -> np.ndarray:
-        """Project ``queries (Q, 3)`` onto a weighted local quadric fit of their
-        nearest input points; with ``allowed (Q, A)`` patch ids (-1 padded) and
-        the point ``labels``, only points of those patches take part (so a
-        thin part's other side is never used)."""
-        q = np.asarray(queries, np.float64)
-        if q.shape[0] == 0:
-            return q.copy()
+    def _fit(self, q: np.ndarray, allowed: np.ndarray | None, labels: np.ndarray | None, m: int) -> tuple[np.ndarray, ...]:
+        """Weighted local quadric fits at ``q (Q, 3)``: centre, frame (e1, e2,
+        normal) and coefficients of z = a u^2 + b uv + c v^2 + d u + e v + f."""
         m0 = min(4 * m if allowed is not None else m, self.points.shape[0])
         dist, nb = self.tree.query(q, m0)
         dist, nb = dist.reshape(len(q), -1), nb.reshape(len(q), -1)
@@ -107,11 +103,42 @@ class PointSurface(Surface):
         M += 1e-6 * scale * np.eye(6)[None]
         rhs = np.einsum("qmi,qm->qi", AtW, z)
         coef = np.linalg.solve(M, rhs[..., None])[..., 0]
+        return mu, e1, e2, nrm, coef
+
+    @staticmethod
+    def _evaluate(q: np.ndarray, mu, e1, e2, nrm, coef) -> tuple[np.ndarray, np.ndarray]:
+        """Perpendicular-to-the-plane projection of ``q`` onto fitted quadrics,
+        and the unit quadric normal there."""
         dq = q - mu
         uq = np.einsum("qk,qk->q", dq, e1)
         vq = np.einsum("qk,qk->q", dq, e2)
-        zq = coef[:, 0] * uq * uq + coef[:, 1] * uq * vq + coef[:, 2] * vq * vq + coef[:, 3] * uq + coef[:, 4] * vq + coef[:, 5]
-        return mu + uq[:, None] * e1 + vq[:, None] * e2 + zq[:, None] * nrm
+        a, b, c, d, e, f = coef.T
+        zq = a * uq * uq + b * uq * vq + c * vq * vq + d * uq + e * vq + f
+        gu, gv = 2 * a * uq + b * vq + d, b * uq + 2 * c * vq + e
+        n = nrm - gu[:, None] * e1 - gv[:, None] * e2
+        n /= np.linalg.norm(n, axis=1, keepdims=True)
+        return mu + uq[:, None] * e1 + vq[:, None] * e2 + zq[:, None] * nrm, n
+
+    def project(self, queries: np.ndarray, allowed: np.ndarray | None = None, labels: np.ndarray | None = None, m: int = 16) -> np.ndarray:
+        """Project ``queries (Q, 3)`` onto a weighted local quadric fit of their
+        nearest input points; with ``allowed (Q, A)`` patch ids (-1 padded) and
+        the point ``labels``, only points of those patches take part (so a
+        thin part's other side is never used)."""
+        q = np.asarray(queries, np.float64)
+        if q.shape[0] == 0:
+            return q.copy()
+        return self._evaluate(q, *self._fit(q, allowed, labels, m))[0]
+
+    def project_with_normals(self, queries: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Fast projection for many repeated calls (mesh adaptation): onto the
+        quadric fitted once at the input point nearest each query -> points
+        ``(Q, 3)`` and unit normals ``(Q, 3)``."""
+        if self._fits is None:
+            parts = [self._fit(self.points[s : s + 65536], None, None, 16) for s in range(0, self.points.shape[0], 65536)]
+            self._fits = tuple(np.concatenate(x) for x in zip(*parts))
+        q = np.asarray(queries, np.float64)
+        _, idx = self.tree.query(q)
+        return self._evaluate(q, *(x[idx] for x in self._fits))
 
 
 class MeshSurface(Surface):
@@ -138,6 +165,14 @@ class MeshSurface(Surface):
 
     def project(self, queries: np.ndarray, allowed: np.ndarray | None = None, labels: np.ndarray | None = None) -> np.ndarray:
         """Closest points on the input mesh to ``queries (Q, 3)``."""
+        q = np.asarray(queries, np.float64)
+        if q.shape[0] == 0:
+            return q.copy()
+        return self.project_with_normals(q)[0]
+
+    def project_with_normals(self, queries: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Closest points on the input mesh ``(Q, 3)`` and the normals of the
+        triangles they lie on ``(Q, 3)``."""
         import open3d as o3d
 
         if self._scene is None:
@@ -146,7 +181,5 @@ class MeshSurface(Surface):
                 o3d.core.Tensor(self.points.astype(np.float32)), o3d.core.Tensor(self.faces.astype(np.uint32))
             )
         q = np.asarray(queries, np.float64)
-        if q.shape[0] == 0:
-            return q.copy()
         res = self._scene.compute_closest_points(o3d.core.Tensor(q.astype(np.float32)))
-        return res["points"].numpy().astype(np.float64)
+        return res["points"].numpy().astype(np.float64), res["primitive_normals"].numpy().astype(np.float64)
