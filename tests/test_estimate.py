@@ -37,10 +37,16 @@ def assert_cts(r, genus=None, loops=None, components=1):
     if t.boundary_loops == 0 and t.components == 1:
         vol = np.einsum("ij,ij->", v[f[:, 0]], np.cross(v[f[:, 1]], v[f[:, 2]]))
         assert vol > 0, "closed surface not oriented outward"
+    # adaptation keeps the faces and folds none of them
+    if r.initial_vertices is not None:
+        w = r.initial_vertices
+        n0 = np.cross(w[f[:, 1]] - w[f[:, 0]], w[f[:, 2]] - w[f[:, 0]])
+        n1 = np.cross(v[f[:, 1]] - v[f[:, 0]], v[f[:, 2]] - v[f[:, 0]])
+        assert ((n0 * n1).sum(1) > 0).all(), "a triangle folded over during adaptation"
     # the polyhedral model: polygon i is a chain of distinct junctions around
     # mesh vertex i (the centroid of patch i), each step a fan triangle
     assert len(r.polygons) == r.stats["patches"] == len(r.centroids)
-    np.testing.assert_array_equal(v[: len(r.centroids)], r.centroids)
+    np.testing.assert_array_equal(r.initial_vertices[: len(r.centroids)], r.centroids)
     faces = set(map(tuple, np.sort(f, 1).tolist()))
     for i, poly in enumerate(r.polygons):
         assert len(poly) >= 2 and len(set(poly.tolist())) == len(poly)
@@ -214,11 +220,6 @@ def test_duplicate_points_are_merged():
 def test_bad_input(data, k, match):
     with pytest.raises(ValueError, match=match):
         estimate(data, k)
-
-
-def test_adaptation_not_yet_available():
-    with pytest.raises(ValueError, match="adapt_iterations must be 0"):
-        estimate(shapes.sphere(2000), 20, adapt_iterations=50)
 
 
 def test_inputs_by_path_and_open3d(tmp_path):

@@ -14,6 +14,7 @@ from .adjacency import patch_adjacency
 from .normals import mesh_normals, point_normals
 from .partition import partition
 from .polyhedron import build_dual
+from .report import ANGLE_BINS, angle_histogram, quality
 from .subcluster import subcluster
 from .surface import MeshSurface, PointSurface, Surface
 from .topology import analyse, face_adjacency, orient_faces
@@ -29,9 +30,12 @@ class TopologyResult:
     oriented, outward on closed surfaces); polygons: the polyhedral model, one
     array of vertex ids per patch (its junctions in cyclic order); labels
     ``(n,)`` patch of each input point (-1 for dropped outliers); centroids
-    ``(K', 3)`` patch centroids on the surface (vertex ``i`` of the mesh is the
-    centroid of the i-th patch, ``patch_vertex``); timings: seconds per stage;
-    stats: counts (V, E, T, genus, boundary loops, patches, junctions...).
+    ``(K', 3)`` patch centroids projected onto the surface (vertex ``i`` of
+    the mesh is patch i's node: the centroid before adaptation); timings: seconds per stage;
+    stats: counts (V, E, T, genus, boundary loops, patches, junctions...);
+    initial_vertices: the fan mesh before adaptation (same faces);
+    max_displacement ``(iterations,)``: largest node move per adaptation step;
+    angle_histograms: ``bins`` (degrees) and counts ``before``/``after``.
     """
 
     vertices: np.ndarray
@@ -41,6 +45,13 @@ class TopologyResult:
     centroids: np.ndarray
     timings: dict[str, float] = field(default_factory=dict)
     stats: dict[str, int | float] = field(default_factory=dict)
+    initial_vertices: np.ndarray | None = None
+    max_displacement: np.ndarray | None = None
+    angle_histograms: dict[str, np.ndarray] = field(default_factory=dict)
+
+    def quality(self, before: bool = False) -> dict[str, float]:
+        """Angle statistics of the mesh after (or before) adaptation; see :func:`report.quality`."""
+        return quality(self.initial_vertices if before else self.vertices, self.faces)
 
     @property
     def n_faces(self) -> int:
@@ -119,15 +130,23 @@ def estimate(
     *,
     seed: int = 0,
     device: "_device.Device | str | None" = None,
-    adapt_iterations: int = 0,
+    adapt_iterations: int = 50,
+    m: float = 0.01,
+    gamma: float = 0.2,
+    c: float = 1.0,
+    dt: float = 0.05,
 ) -> TopologyResult:
     """Topology estimation of ``data`` (points ``(n, 3)``, a ``(vertices, faces)``
     mesh, an open3d geometry or a path) into a CTS triangle mesh from ``k``
-    Voronoi patches.  Several disconnected objects are each meshed (the result
-    then has several components); isolated outliers are dropped and counted.
+    Voronoi patches, then ``adapt_iterations`` steps of the mass-spring
+    adaptation (m, gamma, c, dt: paper §V; 0 keeps the fan mesh).  Several
+    disconnected objects are each meshed (the result then has several
+    components); isolated outliers are dropped and counted.
     """
-    if adapt_iterations != 0:
-        raise ValueError("adapt_iterations must be 0 for now: mesh adaptation is not part of this version")
+    from .adapt import adapt
+
+    if isinstance(adapt_iterations, bool) or not isinstance(adapt_iterations, (int, np.integer)) or adapt_iterations < 0:
+        raise ValueError(f"adapt_iterations must be a non-negative integer, got {adapt_iterations!r}")
     timings: dict[str, float] = {}
     t0 = time.perf_counter()
     pts_in, faces_in = load_input(data)
@@ -211,6 +230,12 @@ def estimate(
     polys = [vmap[p] for p, u in zip(patch_polygons(df, kk), kept) if u]
     timings["mesh"] = time.perf_counter() - t0
 
+    initial = verts
+    t0 = time.perf_counter()
+    ad = adapt(verts, fan, surface, iterations=int(adapt_iterations), m=m, gamma=gamma, c=c, dt=dt, device=device)
+    verts = ad.vertices
+    timings["adapt"] = time.perf_counter() - t0
+
     topo = analyse(verts, fan)
     if not topo.is_cts:
         raise RuntimeError(f"internal error: the triangle mesh is not a CTS ({', '.join(topo.problems())})")
@@ -236,6 +261,7 @@ def estimate(
         "duplicates_merged": int(n - pts.shape[0]),
         "isolated_patches": int(dual.stats.get("isolated_patches", 0)),
         "holes_filled": int(dual.stats.get("filled", 0)),
+        "adapt_reverted_nodes": ad.reverted,
     }
     timings["total"] = sum(v for key, v in timings.items())
     centroids_out = cproj[kept]
@@ -247,6 +273,9 @@ def estimate(
         centroids=centroids_out,
         timings=timings,
         stats=stats,
+        initial_vertices=initial,
+        max_displacement=ad.max_displacement,
+        angle_histograms={"bins": ANGLE_BINS, "before": angle_histogram(initial, fan), "after": angle_histogram(verts, fan)},
     )
 
 

@@ -129,16 +129,20 @@ class PointSurface(Surface):
             return q.copy()
         return self._evaluate(q, *self._fit(q, allowed, labels, m))[0]
 
-    def project_with_normals(self, queries: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def project_with_normals(self, queries: np.ndarray, hint: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Fast projection for many repeated calls (mesh adaptation): onto the
-        quadric fitted once at the input point nearest each query -> points
-        ``(Q, 3)`` and unit normals ``(Q, 3)``."""
+        quadric fitted once at the input point nearest each query.  Returns
+        points ``(Q, 3)``, unit normals ``(Q, 3)`` and the input point used
+        ``(Q,)``; pass that back as ``hint`` to skip the nearest-point search
+        while the queries move by much less than the sample spacing."""
         if self._fits is None:
             parts = [self._fit(self.points[s : s + 65536], None, None, 16) for s in range(0, self.points.shape[0], 65536)]
-            self._fits = tuple(np.concatenate(x) for x in zip(*parts))
+            # one (n, 18) table so that each call gathers once
+            self._fits = np.concatenate([np.concatenate(x, axis=0) for x in zip(*parts)], axis=1)
         q = np.asarray(queries, np.float64)
-        _, idx = self.tree.query(q)
-        return self._evaluate(q, *(x[idx] for x in self._fits))
+        idx = self.tree.query(q)[1] if hint is None else hint
+        t = self._fits[idx]
+        return (*self._evaluate(q, t[:, 0:3], t[:, 3:6], t[:, 6:9], t[:, 9:12], t[:, 12:18]), idx)
 
 
 class MeshSurface(Surface):
@@ -170,9 +174,9 @@ class MeshSurface(Surface):
             return q.copy()
         return self.project_with_normals(q)[0]
 
-    def project_with_normals(self, queries: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def project_with_normals(self, queries: np.ndarray, hint: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, None]:
         """Closest points on the input mesh ``(Q, 3)`` and the normals of the
-        triangles they lie on ``(Q, 3)``."""
+        triangles they lie on ``(Q, 3)`` (``hint`` is not needed here)."""
         import open3d as o3d
 
         if self._scene is None:
@@ -182,4 +186,4 @@ class MeshSurface(Surface):
             )
         q = np.asarray(queries, np.float64)
         res = self._scene.compute_closest_points(o3d.core.Tensor(q.astype(np.float32)))
-        return res["points"].numpy().astype(np.float64), res["primitive_normals"].numpy().astype(np.float64)
+        return res["points"].numpy().astype(np.float64), res["primitive_normals"].numpy().astype(np.float64), None

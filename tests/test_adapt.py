@@ -1,0 +1,131 @@
+"""Mesh adaptation (paper §V): the OpenCL spring step, its NumPy reference, and what it must achieve."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import shapes
+from conftest import data_file
+from topoest_cl import estimate, io
+from topoest_cl.adapt import SpringKernel, adapt, csr_adjacency, rest_lengths, spring_step_reference
+from topoest_cl.normals import point_normals
+from topoest_cl.surface import PointSurface
+from topoest_cl.topology import edges_of
+
+
+@pytest.fixture(scope="module")
+def fan_mesh():
+    p = shapes.sphere(8000)
+    r = estimate(p, 150, adapt_iterations=0)
+    return r.vertices, r.faces, PointSurface(p, point_normals(p))
+
+
+def test_rest_lengths_follow_eqs_11_12():
+    # two triangles sharing an edge: areas 0.5 and 2
+    v = np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0], [2, 2, 0]], float)
+    f = np.array([[0, 1, 2], [1, 3, 2]])
+    e, rest = rest_lengths(v, f)
+    area = 0.5 * np.linalg.norm(np.cross(v[f[:, 1]] - v[f[:, 0]], v[f[:, 2]] - v[f[:, 0]]), axis=1)
+    side = np.sqrt(4 * np.sqrt(3) / 3 * area)
+    shared = np.flatnonzero((e == [1, 2]).all(1))[0]
+    assert rest[shared] == pytest.approx(side.mean())
+    assert rest[np.flatnonzero((e == [0, 1]).all(1))[0]] == pytest.approx(side[0])
+    # an equilateral triangle's own side
+    t = np.array([[0, 0, 0], [1, 0, 0], [0.5, np.sqrt(3) / 2, 0]])
+    assert np.allclose(rest_lengths(t, np.array([[0, 1, 2]]))[1], 1.0)
+
+
+def test_spring_kernel_matches_numpy_reference(cl_device, fan_mesh):
+    v, f, surf = fan_mesh
+    rng = np.random.default_rng(0)
+    x = v - v.mean(0)
+    e, rest = rest_lengths(x, f)
+    indptr, nbr, rs = csr_adjacency(len(x), e, rest * rng.uniform(0.8, 1.2, len(rest)))
+    nrm = x / np.linalg.norm(x, axis=1, keepdims=True)
+    fixed = rng.random(len(x)) < 0.1
+    vel = rng.normal(scale=1e-3, size=x.shape)
+    vel -= (vel * nrm).sum(1, keepdims=True) * nrm
+    kern = SpringKernel(cl_device, indptr, nbr, rs, fixed)
+    kern.set_velocity(vel)
+    xk = kern.step(x, nrm, 1.0, 0.2, 0.01, 0.05)
+    vk = kern.velocity()
+    vr, xr = spring_step_reference(x, vel, nrm, indptr, nbr, rs, fixed, 1.0, 0.2, 0.01, 0.05)
+    scale = np.abs(xr - x).max()
+    assert scale > 0
+    np.testing.assert_allclose(xk, xr, atol=1e-5 * scale + 1e-6)
+    np.testing.assert_allclose(vk, vr, atol=1e-4 * np.abs(vr).max())
+    assert np.all(xk[fixed] == x[fixed].astype(np.float32))
+
+
+def test_kernel_and_reference_runs_agree(fan_mesh):
+    v, f, surf = fan_mesh
+    a = adapt(v, f, surf, iterations=50)
+    b = adapt(v, f, surf, iterations=50, use_kernel=False)
+    assert np.abs(a.vertices - b.vertices).max() <= 1e-3 * np.ptp(v, axis=0).max()
+
+
+def test_adaptation_converges_and_stays_on_the_surface(fan_mesh):
+    v, f, surf = fan_mesh
+    a = adapt(v, f, surf, iterations=50)
+    d = a.max_displacement
+    assert d.shape == (50,) and d[-1] < 0.2 * d[0]
+    r = np.linalg.norm(a.vertices, axis=1)  # the unit sphere
+    assert np.abs(r - 1).max() < 2e-3
+
+
+def test_border_nodes_stay_fixed():
+    r = estimate(shapes.disk(), 200)
+    e, c, _ = edges_of(r.faces)
+    border = np.unique(e[c == 1])
+    np.testing.assert_array_equal(r.vertices[border], r.initial_vertices[border])
+    assert not np.array_equal(r.vertices, r.initial_vertices)
+
+
+def test_bunny_k800_quality_improves_and_error_stays(bunny_points):
+    import open3d as o3d
+
+    r = estimate(bunny_points, 800)
+    before, after = r.quality(before=True), r.quality()
+    assert after["angles_45_75"] >= 0.92 and after["angles_45_75"] > before["angles_45_75"] + 0.1
+    assert after["mean_q"] >= 0.97
+    assert after["min_angle"] > before["min_angle"]
+    h = r.angle_histograms
+    assert h["before"].sum() == h["after"].sum() == 3 * len(r.faces)
+    centre = lambda hist: (hist * (h["bins"][:-1] + 2.5)).sum() / hist.sum()  # noqa: E731
+    spread = lambda hist: np.sqrt((hist * (h["bins"][:-1] + 2.5 - 60) ** 2).sum() / hist.sum())  # noqa: E731
+    assert abs(centre(h["after"]) - 60) < 1 and spread(h["after"]) < spread(h["before"])
+
+    def mean_dist(vertices):
+        scene = o3d.t.geometry.RaycastingScene()
+        scene.add_triangles(o3d.core.Tensor(vertices.astype(np.float32)), o3d.core.Tensor(r.faces.astype(np.uint32)))
+        return scene.compute_distance(o3d.core.Tensor(bunny_points.astype(np.float32))).numpy().mean()
+
+    assert mean_dist(r.vertices) <= 1.10 * mean_dist(r.initial_vertices)
+
+
+def test_mesh_input_adapts_on_the_input_mesh():
+    import open3d as o3d
+
+    v, f = io.read_mesh(data_file("rocker-arm.obj"))
+    r = estimate((v, f), 400)
+    assert r.quality()["angles_45_75"] > r.quality(before=True)["angles_45_75"]
+    scene = o3d.t.geometry.RaycastingScene()
+    scene.add_triangles(o3d.core.Tensor(v.astype(np.float32)), o3d.core.Tensor(f.astype(np.uint32)))
+    d = scene.compute_distance(o3d.core.Tensor(r.vertices.astype(np.float32))).numpy()
+    assert d.max() <= 1e-4 * np.linalg.norm(np.ptp(v, axis=0))
+
+
+@pytest.mark.parametrize(
+    "kw,match",
+    [({"m": 0}, "m must be"), ({"dt": -1}, "dt must be"), ({"gamma": np.nan}, "gamma must be"), ({"iterations": -1}, "iterations")],
+)
+def test_bad_parameters(fan_mesh, kw, match):
+    v, f, surf = fan_mesh
+    with pytest.raises(ValueError, match=match):
+        adapt(v, f, surf, **kw)
+
+
+def test_estimate_rejects_bad_iterations():
+    with pytest.raises(ValueError, match="adapt_iterations must be a non-negative integer"):
+        estimate(shapes.sphere(2000), 20, adapt_iterations=2.5)

@@ -1,0 +1,213 @@
+"""Stage: dynamic mesh adaptation (paper §V, Fig. 5): a damped mass-spring mesh on the surface.
+
+Each edge is a spring of stiffness ``c`` whose rest length is the side of the
+equilateral triangle with the area of each of its triangles (eq. 12),
+averaged over its two triangles (eq. 11).  Nodes of mass ``m`` with damping
+``gamma`` are moved by explicit Euler steps (eqs. 7-10) in the tangent plane
+of the sampled surface and then projected back onto it, so the angles
+improve while the approximation error stays put.  The spring step is the
+OpenCL kernel ``kernels/springs.cl``; the re-projection is NumPy/SciPy (a
+KD-tree lookup of a quadric fitted once per input point, or the closest point
+on an input mesh).
+
+Sign convention: eq. (7) reads f - gamma v - g with g = sum_j s_ij; we take
+the internal force as +sum_j s_ij (a stretched spring pulls its ends
+together), which is the physically meaningful reading and the one that
+converges.  Rest lengths are computed once, from the mesh at the start of
+adaptation, and not recomputed: the reference mesh (§V) is defined by the
+initial triangle areas, and a fixed target gives one equilibrium to converge
+to instead of a drifting one.  Border nodes stay fixed, so open borders keep
+the place the topology stage gave them.  A step that would turn a triangle
+against the surface (a fold) is undone for that triangle's nodes.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from . import device as _device
+from .topology import edges_of
+
+
+@dataclass
+class AdaptResult:
+    """vertices ``(V, 3)`` after adaptation; max_displacement ``(iterations,)``
+    largest node move per iteration (input units); timings in seconds."""
+
+    vertices: np.ndarray
+    max_displacement: np.ndarray
+    timings: dict[str, float] = field(default_factory=dict)
+    reverted: int = 0
+
+
+def rest_lengths(vertices: np.ndarray, faces: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Unique edges ``(E, 2)`` and their rest lengths ``(E,)`` (eqs. 11-12)."""
+    v, f = np.asarray(vertices, np.float64), np.asarray(faces, np.int64)
+    area = 0.5 * np.linalg.norm(np.cross(v[f[:, 1]] - v[f[:, 0]], v[f[:, 2]] - v[f[:, 0]]), axis=1)
+    side = np.sqrt(4.0 * np.sqrt(3.0) / 3.0 * area)
+    e, cnt, fe = edges_of(f)
+    total = np.bincount(fe.reshape(-1), weights=np.repeat(side, 3), minlength=len(e))
+    return e, total / cnt
+
+
+def csr_adjacency(n: int, edges: np.ndarray, rest: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """CSR vertex adjacency: ``indptr (n + 1,)``, neighbours and rest lengths per slot."""
+    a = np.concatenate([edges[:, 0], edges[:, 1]])
+    b = np.concatenate([edges[:, 1], edges[:, 0]])
+    r = np.concatenate([rest, rest])
+    o = np.lexsort((b, a))
+    indptr = np.zeros(n + 1, np.int64)
+    np.add.at(indptr, a + 1, 1)
+    return np.cumsum(indptr), b[o], r[o]
+
+
+def spring_step_reference(x, v, nrm, indptr, nbr, rest, fixed, c, gamma, m, dt):
+    """NumPy reference of ``spring_step``: returns new velocities and positions ``(V, 3)``."""
+    deg = np.diff(indptr)
+    own = np.repeat(np.arange(len(x)), deg)
+    r = x[nbr] - x[own]
+    ln = np.linalg.norm(r, axis=1)
+    k = np.where(ln > 0, c * (ln - rest) / np.where(ln > 0, ln, 1.0), 0.0)
+    g = np.zeros_like(x)
+    for d in range(3):
+        g[:, d] = np.bincount(own, weights=k * r[:, d], minlength=len(x))
+    f = g - gamma * v
+    f -= (f * nrm).sum(1, keepdims=True) * nrm
+    v2 = v + dt / m * f
+    v2 -= (v2 * nrm).sum(1, keepdims=True) * nrm
+    v2[fixed.astype(bool)] = 0.0
+    return v2, x + dt * v2
+
+
+class SpringKernel:
+    """The spring step on one device for one mesh (buffers kept between steps)."""
+
+    def __init__(self, dev: "_device.Device", indptr, nbr, rest, fixed):
+        self.dev = dev
+        self.n = len(indptr) - 1
+        ls = dev.local_size("spring_step")
+        self.items = -(-self.n // ls) * ls
+        self.kernel = dev.kernel("springs", "spring_step")
+        self.indptr = dev.to_device(indptr.astype(np.int32))
+        self.nbr = dev.to_device(nbr.astype(np.int32))
+        self.rest = dev.to_device(rest.astype(np.float32))
+        self.fixed = dev.to_device(fixed.astype(np.int32))
+        nb = 16 * self.n
+        self.x, self.v, self.nrm, self.xo = (dev.empty(nb) for _ in range(4))
+        dev.write(self.v, np.zeros((self.n, 4), np.float32))
+        self._out = np.empty((self.n, 4), np.float32)
+
+    @staticmethod
+    def _f4(a: np.ndarray) -> np.ndarray:
+        out = np.zeros((a.shape[0], 4), np.float32)
+        out[:, :3] = a
+        return out
+
+    def set_velocity(self, v: np.ndarray) -> None:
+        self.dev.write(self.v, self._f4(v))
+
+    def velocity(self) -> np.ndarray:
+        out = np.empty((self.n, 4), np.float32)
+        return self.dev.read(self.v, out)[:, :3].astype(np.float64)
+
+    def step(self, x: np.ndarray, nrm: np.ndarray, c: float, gamma: float, m: float, dt: float) -> np.ndarray:
+        self.dev.write(self.x, self._f4(x))
+        self.dev.write(self.nrm, self._f4(nrm))
+        self.dev.run(
+            self.kernel, "spring_step", self.items, self.x, self.v, self.nrm, self.indptr, self.nbr, self.rest, self.fixed,
+            np.float32(c), np.float32(gamma), np.float32(1.0 / m), np.float32(dt), np.int32(self.n), self.xo,
+        )
+        self.dev.read(self.xo, self._out)
+        return self._out[:, :3].astype(np.float64)
+
+
+def _face_normals(x: np.ndarray, f: np.ndarray) -> np.ndarray:
+    a, b, c = x[f[:, 0]], x[f[:, 1]], x[f[:, 2]]
+    u, w = b - a, c - a
+    return np.stack([u[:, 1] * w[:, 2] - u[:, 2] * w[:, 1], u[:, 2] * w[:, 0] - u[:, 0] * w[:, 2], u[:, 0] * w[:, 1] - u[:, 1] * w[:, 0]], 1)
+
+
+def adapt(
+    vertices: np.ndarray,
+    faces: np.ndarray,
+    surface,
+    *,
+    iterations: int = 50,
+    m: float = 0.01,
+    gamma: float = 0.2,
+    c: float = 1.0,
+    dt: float = 0.05,
+    device: "_device.Device | str | None" = None,
+    use_kernel: bool = True,
+    refresh_every: int = 5,
+) -> AdaptResult:
+    """Adapt a triangle mesh (vertices ``(V, 3)``, faces ``(T, 3)``) on
+    ``surface`` (a :mod:`surface` object: ``project_with_normals``) for
+    ``iterations`` steps; ``use_kernel=False`` runs the NumPy reference."""
+    for name, val in (("m", m), ("gamma", gamma), ("c", c), ("dt", dt)):
+        if not np.isfinite(val) or val < 0 or (name in ("m", "dt") and val == 0):
+            raise ValueError(f"{name} must be a positive number, got {val}")
+    if isinstance(iterations, bool) or int(iterations) != iterations or iterations < 0:
+        raise ValueError(f"iterations must be a non-negative integer, got {iterations}")
+    t0 = time.perf_counter()
+    f = np.asarray(faces, np.int64)
+    x0 = np.asarray(vertices, np.float64)
+    # float32 kernel on coordinates centred on the mesh
+    centre = x0.mean(axis=0)
+    x = x0 - centre
+    e, rest = rest_lengths(x, f)
+    ec = edges_of(f)[1]
+    fixed = np.zeros(len(x), bool)
+    fixed[e[ec == 1].reshape(-1)] = True
+    indptr, nbr, rest_slot = csr_adjacency(len(x), e, rest)
+
+    hint = None
+
+    def project(q, refresh):
+        nonlocal hint
+        p, n, h = surface.project_with_normals(q + centre, None if refresh else hint)
+        hint = h
+        return p - centre, n
+
+    _, nrm = project(x, True)
+    ref = _face_normals(x, f)  # orientation reference: a fold turns a face against it
+    timings = {"setup": time.perf_counter() - t0}
+    kern = SpringKernel(_device.get_device(device), indptr, nbr, rest_slot, fixed) if use_kernel and iterations else None
+    v = np.zeros_like(x)
+    disp = np.zeros(int(iterations))
+    reverted = 0
+    t0 = time.perf_counter()
+    for it in range(int(iterations)):
+        if kern is not None:
+            xn = kern.step(x, nrm, c, gamma, m, dt)
+        else:
+            v, xn = spring_step_reference(x, v, nrm, indptr, nbr, rest_slot, fixed, c, gamma, m, dt)
+        # the nearest-sample search is refreshed every few steps: a node moves
+        # far less than the sample spacing per step
+        xn, nn = project(xn, it % refresh_every == 0)
+        xn[fixed], nn[fixed] = x[fixed], nrm[fixed]
+        stopped = np.zeros(len(x), bool)
+        for _ in range(8):  # undoing a node can fold a neighbouring face: repeat
+            fold = (_face_normals(xn, f) * ref).sum(axis=1) <= 0
+            if not fold.any():
+                break
+            bad = np.unique(f[fold])
+            xn[bad], nn[bad] = x[bad], nrm[bad]
+            stopped[bad] = True
+        if stopped.any():
+            reverted += int(stopped.sum())
+            if kern is not None:
+                vv = kern.velocity()
+                vv[stopped] = 0.0
+                kern.set_velocity(vv)
+            else:
+                v[stopped] = 0.0
+        disp[it] = float(np.sqrt(((xn - x) ** 2).sum(axis=1)).max())
+        x, nrm = xn, nn
+    timings["iterations"] = time.perf_counter() - t0
+    out = x + centre
+    out[fixed] = x0[fixed]  # exactly, not up to the centring round-off
+    return AdaptResult(vertices=out, max_displacement=disp, timings=timings, reverted=reverted)

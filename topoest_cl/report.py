@@ -1,0 +1,53 @@
+"""Stage: the report.  Mesh quality measures (angles, Q, valence) as plain arrays and numbers."""
+
+from __future__ import annotations
+
+import numpy as np
+
+#: Bin edges of the angle histograms (degrees), as in the paper's Fig. 10.
+ANGLE_BINS = np.arange(0.0, 181.0, 5.0)
+
+
+def triangle_angles(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
+    """Interior angles ``(T, 3)`` in degrees (angle at each corner)."""
+    v, f = np.asarray(vertices, np.float64), np.asarray(faces, np.int64)
+    p = v[f]
+    out = np.empty(f.shape)
+    for i in range(3):
+        a = p[:, (i + 1) % 3] - p[:, i]
+        b = p[:, (i + 2) % 3] - p[:, i]
+        cr = np.linalg.norm(np.cross(a, b), axis=1)
+        out[:, i] = np.degrees(np.arctan2(cr, (a * b).sum(axis=1)))
+    return out
+
+
+def quality(vertices: np.ndarray, faces: np.ndarray) -> dict[str, float]:
+    """Angle statistics: share of angles in [45, 75] degrees, smallest and
+    largest angle, mean Q = 4 sqrt(3) A / (l1^2 + l2^2 + l3^2) (1 for an
+    equilateral triangle), and the share of interior vertices of valence 6."""
+    v, f = np.asarray(vertices, np.float64), np.asarray(faces, np.int64)
+    ang = triangle_angles(v, f)
+    p = v[f]
+    area = 0.5 * np.linalg.norm(np.cross(p[:, 1] - p[:, 0], p[:, 2] - p[:, 0]), axis=1)
+    l2 = ((p[:, 1] - p[:, 0]) ** 2).sum(1) + ((p[:, 2] - p[:, 1]) ** 2).sum(1) + ((p[:, 0] - p[:, 2]) ** 2).sum(1)
+    q = 4.0 * np.sqrt(3.0) * area / l2
+    from .topology import edges_of
+
+    e, c, _ = edges_of(f)
+    border = np.zeros(len(v), bool)
+    border[e[c == 1].reshape(-1)] = True
+    valence = np.bincount(e.reshape(-1), minlength=len(v))
+    used = valence > 0
+    inner = used & ~border
+    return {
+        "angles_45_75": float(((ang >= 45) & (ang <= 75)).mean()),
+        "min_angle": float(ang.min()),
+        "max_angle": float(ang.max()),
+        "mean_q": float(q.mean()),
+        "valence6": float((valence[inner] == 6).mean()) if inner.any() else 0.0,
+    }
+
+
+def angle_histogram(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
+    """Counts of triangle angles per 5-degree bin of :data:`ANGLE_BINS` ``(36,)``."""
+    return np.histogram(triangle_angles(vertices, faces), bins=ANGLE_BINS)[0]
