@@ -33,6 +33,12 @@ def test_demo_writes_coloured_patches(tmp_path):
     assert pts.shape == (35947, 3)
     cols = np.asarray(o3d.io.read_point_cloud(str(out)).colors)
     assert 150 <= len(np.unique(np.round(cols, 3), axis=0)) <= 200
+    v, f = io.read_mesh(tmp_path / "demo" / "bunny_mesh_k200.ply")
+    from topoest_cl.topology import analyse
+
+    t = analyse(v, f)
+    assert t.is_cts and t.genus == 0 and f"T={t.F}" in r.stdout
+    assert "angles in [45, 75]" in r.stdout
 
 
 def test_errors_are_one_line_and_nonzero(tmp_path):
@@ -47,7 +53,7 @@ def test_errors_are_one_line_and_nonzero(tmp_path):
 
 def test_bench_scripts_run_on_tiny_inputs():
     bench = Path(__file__).resolve().parents[1] / "bench"
-    for script in ("bench_assign.py", "bench_partition.py", "bench_topology.py"):
+    for script in ("bench_assign.py", "bench_partition.py", "bench_topology.py", "bench_adapt.py"):
         r = subprocess.run([sys.executable, str(bench / script), "--quick"], capture_output=True, text=True, timeout=600, cwd=bench)
         assert r.returncode == 0, (script, r.stderr[-2000:])
         assert "|" in r.stdout

@@ -27,6 +27,7 @@ def _cmd_devices(args: argparse.Namespace) -> int:
 def _cmd_demo(args: argparse.Namespace) -> int:
     from . import io
     from .partition import partition
+    from .pipeline import estimate
 
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
@@ -34,14 +35,24 @@ def _cmd_demo(args: argparse.Namespace) -> int:
     pts = io.read_points(io.sample_path())
     t_read = time.perf_counter() - t0
     part = partition(pts, args.k, seed=args.seed, device=args.device)
-    part = partition(pts, args.k, seed=args.seed, device=args.device) if args.warm else part
-    path = io.write_points(out / f"bunny_patches_k{args.k}.ply", pts, patch_colors(part.labels))
-    t = part.timings
-    print(f"wrote {path} ({pts.shape[0]} points, {part.k} patches, device {part.device})")
+    if args.warm:
+        part = partition(pts, args.k, seed=args.seed, device=args.device)
+    patches = io.write_points(out / f"bunny_patches_k{args.k}.ply", pts, patch_colors(part.labels))
+    res = estimate(pts, args.k, seed=args.seed, device=args.device, adapt_iterations=args.iterations)
+    mesh = io.write_mesh(out / f"bunny_mesh_k{args.k}.ply", res.vertices, res.faces)
+    before = io.write_mesh(out / f"bunny_mesh_k{args.k}_before_adaptation.ply", res.initial_vertices, res.faces)
+    t, s = part.timings, res.stats
+    q0, q1 = res.quality(before=True), res.quality()
+    print(f"wrote {patches} ({pts.shape[0]} points, {part.k} patches, device {part.device})")
+    print(f"wrote {mesh} and {before.name}: V={s['V']} E={s['E']} T={s['T']} genus={s['genus']} boundary loops={s['boundary_loops']}")
     print(
         f"timings: read {t_read * 1e3:.0f} ms, partition {t['total'] * 1e3:.0f} ms "
-        f"(split {t['split'] * 1e3:.0f} ms, Lloyd {t['lloyd'] * 1e3:.0f} ms in {int(t['lloyd_passes'])} passes), "
-        f"inertia {part.inertia:.6g} m^2"
+        f"(split {t['split'] * 1e3:.0f} ms, Lloyd {t['lloyd'] * 1e3:.0f} ms in {int(t['lloyd_passes'])} passes); "
+        + ", ".join(f"{k} {v * 1e3:.0f} ms" for k, v in res.timings.items() if k not in ("load", "partition", "total"))
+    )
+    print(
+        f"angles in [45, 75] deg: {q0['angles_45_75']:.1%} -> {q1['angles_45_75']:.1%}; "
+        f"mean Q {q0['mean_q']:.3f} -> {q1['mean_q']:.3f}; smallest angle {q0['min_angle']:.1f} -> {q1['min_angle']:.1f} deg"
     )
     return 0
 
@@ -59,7 +70,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("-k", type=int, default=800, help="number of patches (default 800)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--device", default=None, help="OpenCL device name substring (else TOPOEST_DEVICE, else the default)")
-    p.add_argument("--warm", action="store_true", help="run twice and report the warm (kernels built) timings")
+    p.add_argument("--iterations", type=int, default=50, help="mesh adaptation iterations (default 50)")
+    p.add_argument("--warm", action="store_true", help="partition twice and report the warm (kernels built) timings")
     p.set_defaults(func=_cmd_demo)
     return ap
 

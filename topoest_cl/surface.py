@@ -64,7 +64,8 @@ class PointSurface(Surface):
         lo, hi = np.minimum(ii, jj), np.maximum(ii, jj)
         key = np.unique((lo * n + hi)[lo != hi])  # 1-D keys: far faster than unique rows
         self.edges = np.stack([key // n, key % n], 1)
-        self._fits: tuple[np.ndarray, ...] | None = None
+        self._fits: np.ndarray | None = None
+        self._fitted: np.ndarray | None = None
 
     def restrict(self, keep: np.ndarray) -> "PointSurface":
         return PointSurface(self.points[keep], self.normals[keep])
@@ -136,11 +137,16 @@ class PointSurface(Surface):
         ``(Q,)``; pass that back as ``hint`` to skip the nearest-point search
         while the queries move by much less than the sample spacing."""
         if self._fits is None:
-            parts = [self._fit(self.points[s : s + 65536], None, None, 16) for s in range(0, self.points.shape[0], 65536)]
-            # one (n, 18) table so that each call gathers once
-            self._fits = np.concatenate([np.concatenate(x, axis=0) for x in zip(*parts)], axis=1)
+            # one (n, 18) table, so that each call gathers once; rows are fitted
+            # on first use, since the nodes visit only a fraction of the samples
+            self._fits = np.zeros((self.points.shape[0], 18))
+            self._fitted = np.zeros(self.points.shape[0], bool)
         q = np.asarray(queries, np.float64)
         idx = self.tree.query(q)[1] if hint is None else hint
+        missing = np.unique(idx[~self._fitted[idx]])
+        if missing.size:
+            self._fits[missing] = np.concatenate(self._fit(self.points[missing], None, None, 16), axis=1)
+            self._fitted[missing] = True
         t = self._fits[idx]
         return (*self._evaluate(q, t[:, 0:3], t[:, 3:6], t[:, 6:9], t[:, 9:12], t[:, 12:18]), idx)
 
