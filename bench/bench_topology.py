@@ -49,8 +49,9 @@ def main() -> None:
         print(f"| {s} | {1e3 * t[s]:.1f} |")
     print(f"| stages 2-4 together | {1e3 * sum(t[s] for s in STAGES_2_4):.1f} |")
     print(f"| total | {1e3 * t['total']:.1f} |")
-    mean, mx = mean_distance_pct(pts, best.vertices, best.faces)
-    print(f"input-to-mesh distance: mean {mean:.3f} %, max {mx:.3f} % of the bounding-box diagonal")
+    for name, verts in (("fan mesh (before adaptation)", best.initial_vertices), ("after 50 adaptation steps", best.vertices)):
+        mean, mx = mean_distance_pct(pts, verts, best.faces)
+        print(f"input-to-mesh distance, {name}: mean {mean:.3f} %, max {mx:.3f} % of the bounding-box diagonal")
 
 
 if __name__ == "__main__":

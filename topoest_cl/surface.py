@@ -82,9 +82,10 @@ class PointSurface(Surface):
             valid = (lab[:, :, None] == allowed[:, None, :]).any(axis=2)
             few = valid.sum(axis=1) < 6
             valid[few] = True
-        # keep the m nearest valid neighbours
-        rank = np.cumsum(valid, axis=1)
-        valid &= rank <= m
+        # keep the m nearest valid neighbours (a stable sort keeps distance order)
+        if nb.shape[1] > m:
+            pick = np.argsort(~valid, axis=1, kind="stable")[:, :m]
+            nb, dist, valid = (np.take_along_axis(a, pick, 1) for a in (nb, dist, valid))
         h = np.nanmedian(np.where(valid, dist, np.nan), axis=1) + 1e-300
         w = valid * np.exp(-((dist / (1.5 * h[:, None])) ** 2))
         w /= w.sum(axis=1, keepdims=True)
