@@ -248,7 +248,7 @@ _MATRIX = [
     if n >= 10 * k
 ] + [("bun000.ply", "points", k) for k in (50, 100, 200, 400, 800, 1500, 3000) if 40256 >= 10 * k]
 _EXPECT = {"stanford-bunny.obj": (0, None), "rocker-arm.obj": (1, 0), "fandisk.obj": (0, 0)}
-_KNOWN_BAD = {("rocker-arm.obj", "points", 800)}  # one spurious hole left, see the issue notes
+_KNOWN_BAD: set[tuple[str, str, int]] = set()
 
 
 @pytest.mark.parametrize(
@@ -265,6 +265,17 @@ def test_every_data_file_at_every_resolution(name, mode, k):
     v, f = io.read_mesh(path)
     genus, loops = _EXPECT[name]
     assert_cts(estimate((v, f) if mode == "mesh" else v, k), genus=genus, loops=loops)
+
+
+@pytest.mark.parametrize("seed", [1, 2])
+def test_rocker_arm_points_closed_at_ten_points_per_patch(seed):
+    """At K = 800 (12 points per patch, anisotropic sampling, sharp rims) the
+    repairs of the dual used to leave holes of 8-125 edges, judged openings
+    of the data; they are filled now (their fill lies on the loop's own
+    points) and proposals removed by the repairs are put back."""
+    v, _ = io.read_mesh(data_file("rocker-arm.obj"))
+    r = estimate(v, 800, seed=seed, adapt_iterations=0)
+    assert_cts(r, genus=1, loops=0)
 
 
 def test_thin_parts_narrower_than_a_patch_are_refined_not_dropped():

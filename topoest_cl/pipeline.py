@@ -376,7 +376,7 @@ def _mesh(
     timings["adjacency"] = time.perf_counter() - t0
 
     t0 = time.perf_counter()
-    dual = build_dual(cents, pnormals, pairs, sp)
+    dual = build_dual(cents, pnormals, pairs, sp, labels)
     timings["polyhedron"] = time.perf_counter() - t0
 
     t0 = time.perf_counter()

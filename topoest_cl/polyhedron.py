@@ -11,6 +11,9 @@ proposes a junction.  A junction proposed by all three of its patches is
 taken; then the dual is repaired into a manifold (edges with more than two
 triangles, vertices with several fans, holes that are not on the data
 border) and checked, so that a failure is an error, never a bad mesh.
+A hole is filled by ear-clipping (diagonals between adjacent patches first)
+unless its fill would span a gap in the data or lie on data that is meshed
+already (:func:`_hole_is_opening`); that decides, not the hole's size.
 """
 
 from __future__ import annotations
@@ -167,8 +170,12 @@ def _boundary_loops_list(faces: np.ndarray) -> list[list[int]]:
     return loops
 
 
-def _fill_loop(loop: list[int], centroids: np.ndarray, edge_set: set[tuple[int, int]]) -> list[tuple[int, int, int]] | None:
-    """Ear-clip a hole loop, shortest diagonal first, never reusing an existing edge."""
+def _fill_loop(
+    loop: list[int], centroids: np.ndarray, edge_set: set[tuple[int, int]], pat: set[tuple[int, int]] = frozenset()
+) -> list[tuple[int, int, int]] | None:
+    """Ear-clip a hole loop, never reusing an existing edge: diagonals between
+    adjacent patches (``pat``: the data joins them, so the triangle lies on
+    the surface) first, then the shortest."""
     L = list(loop)
     tris = []
     new_edges: set[tuple[int, int]] = set()
@@ -179,7 +186,7 @@ def _fill_loop(loop: list[int], centroids: np.ndarray, edge_set: set[tuple[int, 
             key = (min(a, b), max(a, b))
             if key in edge_set or key in new_edges or a == b:
                 continue
-            ln = float(np.linalg.norm(centroids[a] - centroids[b]))
+            ln = float(np.linalg.norm(centroids[a] - centroids[b])) + (0.0 if key in pat else 1e30)
             if ln < best_len:
                 best, best_len = t, ln
         if best < 0:
@@ -192,56 +199,44 @@ def _fill_loop(loop: list[int], centroids: np.ndarray, edge_set: set[tuple[int, 
     return tris
 
 
-def _loop_edge_frames(loop: np.ndarray, faces: np.ndarray, centroids: np.ndarray, normals: np.ndarray):
-    """Per boundary edge (loop[t], loop[t+1]): midpoint, length, unit normal
-    and the unit tangent pointing away from its triangle, into the hole."""
-    a, b = loop, np.roll(loop, -1)
-    third_of: dict[tuple[int, int], int] = {}
-    for (i, j), t in (((0, 1), 2), ((1, 2), 0), ((0, 2), 1)):
-        lo, hi = np.minimum(faces[:, i], faces[:, j]), np.maximum(faces[:, i], faces[:, j])
-        third_of.update(zip(zip(lo.tolist(), hi.tolist()), faces[:, t].tolist()))
-    third = np.array([third_of.get((min(u, v), max(u, v)), u) for u, v in zip(a.tolist(), b.tolist())])
-    m = 0.5 * (centroids[a] + centroids[b])
-    ev = centroids[b] - centroids[a]
-    ln = np.linalg.norm(ev, axis=1) + 1e-300
-    nrm = normals[a] + np.where((normals[a] * normals[b]).sum(1, keepdims=True) < 0, -1.0, 1.0) * normals[b]
-    nrm /= np.linalg.norm(nrm, axis=1, keepdims=True) + 1e-300
-    side = np.cross(nrm, ev)
-    side /= np.linalg.norm(side, axis=1, keepdims=True) + 1e-300
-    inward = np.sign(((centroids[third] - m) * side).sum(1))
-    inward[inward == 0] = 1.0
-    return m, ln, nrm, -inward[:, None] * side
-
-
-def _tangential_gap(probe: np.ndarray, nrm: np.ndarray, tree) -> np.ndarray:
-    """Distance in the tangent plane from each probe ``(P, 3)`` to the nearest
-    input points: on a curved surface the probe leaves the surface along the
-    normal, which must not count."""
-    _, idx = tree.query(probe, min(8, tree.n))
-    idx = idx.reshape(len(probe), -1)
-    off = tree.data[idx] - probe[:, None, :]
+def _hole_is_opening(
+    tris: list[tuple[int, int, int]], loop: np.ndarray, centroids: np.ndarray, tree, labels: np.ndarray, used: np.ndarray
+) -> bool:
+    """Is a hole of the dual an opening of the data (to keep), judged by the
+    triangles that would fill it?  Their centroids are probed in their own
+    planes.  It is an opening if a centroid lies in a gap of the data
+    (farther from the input points than both 1.5 x the local sample spacing,
+    the median distance to 16 neighbours, and 0.35 x the hole's mean edge),
+    or if for most centroids none of the 8 nearest input points belongs to the loop's
+    own patches or to a patch without a junction: the data there is already
+    meshed (a disk's rim would be filled by a second copy of the disk).
+    Measured here: on the closed rocker arm at 10 points per patch, dual
+    holes came to at most 1.24 spacings and 0.8 edges, the bunny's base
+    holes to 1.8-2.8 spacings, an open cylinder's rim to 15."""
+    T = np.asarray(tris, np.int64)
+    cen = centroids[T].mean(axis=1)
+    nrm = np.cross(centroids[T[:, 1]] - centroids[T[:, 0]], centroids[T[:, 2]] - centroids[T[:, 0]])
+    ln_n = np.linalg.norm(nrm, axis=1, keepdims=True)
+    if (ln_n < 1e-300).any():
+        return True  # collinear centroids: nothing to fill
+    nrm /= ln_n
+    kk = min(8, tree.n)
+    _, idx = tree.query(cen, kk)
+    idx = idx.reshape(len(cen), -1)
+    off = tree.data[idx] - cen[:, None, :]
     tang = off - np.einsum("ekj,ej->ek", off, nrm)[..., None] * nrm[:, None, :]
-    return np.linalg.norm(tang, axis=2).min(axis=1)
-
-
-def _hole_is_open(loop: np.ndarray, faces: np.ndarray, centroids: np.ndarray, normals: np.ndarray, tree) -> bool:
-    """Is a hole of the dual an opening of the data?  It is filled only when
-    input points lie near its middle (the middle of a real opening, such as a
-    cylinder's rim, is off the surface) and the data goes on past its edges:
-    at its middle when that lies on the hole side of most of its edges, else
-    (a hole folded over a thin part's edge) beyond most of its edges, probed
-    in their tangent planes 0.75 x the edge length away from their triangles.
-    """
-    m, ln, nrm, out = _loop_edge_frames(loop, faces, centroids, normals)
-    mid = centroids[loop].mean(axis=0)
-    d_mid, _ = tree.query(mid)
-    if d_mid > 0.5 * ln.mean():
+    gap = np.linalg.norm(tang, axis=2).min(axis=1)
+    ks = min(17, tree.n)
+    spacing = tree.query(tree.data[idx[:, 0]], ks)[0][:, ks // 2]
+    edge = np.linalg.norm(centroids[loop] - centroids[np.roll(loop, -1)], axis=1).mean()
+    if (gap > np.maximum(1.5 * spacing, 0.35 * edge)).any():
         return True
-    hole_side = (((mid - m) * out).sum(1) > 0).mean() > 0.5
-    if hole_side:
-        return False
-    edge_open = _tangential_gap(m + out * (0.75 * ln)[:, None], nrm, tree) > 0.3 * ln
-    return bool(edge_open.mean() >= 0.5)
+    own = np.zeros(centroids.shape[0], bool)
+    own[loop] = True
+    own |= ~used
+    lab = labels[idx]
+    covered = ((lab >= 0) & own[np.maximum(lab, 0)]).any(axis=1)
+    return bool(covered.mean() < 0.5)
 
 
 def _twisted_faces(faces: np.ndarray, votes: np.ndarray) -> np.ndarray:
@@ -309,12 +304,13 @@ def build_dual(
     normals: np.ndarray,
     pairs: np.ndarray,
     points: np.ndarray,
+    labels: np.ndarray,
     max_rounds: int = 40,
-    max_hole: int = 20,
+    max_hole: int = 400,
 ) -> Dual:
     """The dual complex of ``K`` patches: centroids ``(K, 3)``, patch normals
-    ``(K, 3)``, PAT pairs ``(P, 2)`` and the input ``points (n, 3)`` (to tell
-    holes of the dual from openings of the data).  Raises RuntimeError if no
+    ``(K, 3)``, PAT pairs ``(P, 2)``, the input ``points (n, 3)`` and their
+    patch ``labels (n,)`` (to tell holes of the dual from openings of the data).  Raises RuntimeError if no
     manifold dual can be made."""
     from scipy.spatial import cKDTree
 
@@ -330,6 +326,8 @@ def build_dual(
     order = np.argsort(-votes, kind="stable")
     faces, fvotes = tri[order], votes[order]
     stats = {"proposed": int(uk.size), "agreed": int((votes >= 3).sum()), "filled": 0, "removed": 0}
+    kept_open: set[tuple[int, ...]] = set()  # holes judged openings of the data
+    pat_set = set(map(tuple, np.sort(pairs, axis=1).tolist()))
     for _ in range(max_rounds):
         changed = False
         # 1. edges with more than two triangles: keep the two best supported
@@ -378,17 +376,19 @@ def build_dual(
             faces, fvotes = faces[~drop], fvotes[~drop]
             stats["removed"] += int(drop.sum())
             continue
-        # 4. small holes of the dual where the data goes on: fill them
+        # 4. holes of the dual where the data goes on: fill them
         loops = _boundary_loops_list(faces)
         e, c, _ = edges_of(faces)
         edge_set = {tuple(x) for x in e.tolist()}
         added = []
+        used = np.zeros(k, bool)
+        used[faces.reshape(-1)] = True
         for loop in loops:
-            lp = np.array(loop)
-            if len(loop) > max_hole or _hole_is_open(lp, faces, centroids, normals, tree):
+            if len(loop) > max_hole or tuple(sorted(loop)) in kept_open:
                 continue
-            tris = _fill_loop(loop, centroids, edge_set)
-            if tris is None:
+            tris = _fill_loop(loop, centroids, edge_set, pat_set)
+            if tris is None or _hole_is_opening(tris, np.array(loop), centroids, tree, labels, used):
+                kept_open.add(tuple(sorted(loop)))
                 continue
             added.extend(tris)
             for a, b, cc in tris:
