@@ -5,7 +5,9 @@
 // (pulled towards a stretched neighbour, pushed from a compressed one) and the
 // damping -gamma v_i; the force and the velocity are kept in the tangent plane
 // of the sampled surface (unit normal nrm_i, Fig. 5).  The host re-projects
-// x_out onto the surface.  Fixed nodes (the border) do not move.
+// x_out onto the surface.  A border node (line_i.w = 1) moves along the unit
+// direction line_i.xyz only (the border's own direction); a zero direction
+// holds it in place (a corner of the border).
 
 __kernel void spring_step(__global const float4 *restrict x,
                           __global float4 *restrict v,
@@ -13,7 +15,7 @@ __kernel void spring_step(__global const float4 *restrict x,
                           __global const int *restrict indptr,
                           __global const int *restrict nbr,
                           __global const float *restrict rest,
-                          __global const int *restrict fixed,
+                          __global const float4 *restrict line,
                           const float c,
                           const float gamma,
                           const float inv_m,
@@ -36,11 +38,15 @@ __kernel void spring_step(__global const float4 *restrict x,
     const float3 nn = nrm[i].xyz;
     float3 vi = v[i].xyz;
     float3 f = g - gamma * vi;
-    f -= dot(f, nn) * nn;
-    vi += (dt * inv_m) * f;
-    vi -= dot(vi, nn) * nn;
-    if (fixed[i])
-        vi = (float3)(0.0f);
+    const float4 li = line[i];
+    if (li.w > 0.5f) {
+        const float3 t = li.xyz;
+        vi = dot(vi + (dt * inv_m) * dot(f, t) * t, t) * t;
+    } else {
+        f -= dot(f, nn) * nn;
+        vi += (dt * inv_m) * f;
+        vi -= dot(vi, nn) * nn;
+    }
     v[i] = (float4)(vi, 0.0f);
     x_out[i] = (float4)(xi + dt * vi, 0.0f);
 }

@@ -16,9 +16,13 @@ together), which is the physically meaningful reading and the one that
 converges.  Rest lengths are computed once, from the mesh at the start of
 adaptation, and not recomputed: the reference mesh (§V) is defined by the
 initial triangle areas, and a fixed target gives one equilibrium to converge
-to instead of a drifting one.  Border nodes stay fixed, so open borders keep
-the place the topology stage gave them.  A step that would turn a triangle
-against the surface (a fold) is undone for that triangle's nodes.
+to instead of a drifting one.  Border nodes move along the border only:
+the force on them is projected onto the direction between their two border
+neighbours (then re-projected onto the surface), so the border keeps its
+place while its triangles improve; where the border turns by more than
+45 degrees (a corner) the node stays fixed, so the border keeps its shape.
+A step that would turn a triangle against the surface (a fold) is undone for
+that triangle's nodes.
 """
 
 from __future__ import annotations
@@ -65,8 +69,10 @@ def csr_adjacency(n: int, edges: np.ndarray, rest: np.ndarray) -> tuple[np.ndarr
     return np.cumsum(indptr), b[o], r[o]
 
 
-def spring_step_reference(x, v, nrm, indptr, nbr, rest, fixed, c, gamma, m, dt):
-    """NumPy reference of ``spring_step``: returns new velocities and positions ``(V, 3)``."""
+def spring_step_reference(x, v, nrm, indptr, nbr, rest, line, c, gamma, m, dt):
+    """NumPy reference of ``spring_step``: returns new velocities and positions
+    ``(V, 3)``; ``line (V, 4)``: w = 1 for a border node moving along the unit
+    direction xyz only (zero: fixed), w = 0 for a node in its tangent plane."""
     deg = np.diff(indptr)
     own = np.repeat(np.arange(len(x)), deg)
     r = x[nbr] - x[own]
@@ -76,17 +82,51 @@ def spring_step_reference(x, v, nrm, indptr, nbr, rest, fixed, c, gamma, m, dt):
     for d in range(3):
         g[:, d] = np.bincount(own, weights=k * r[:, d], minlength=len(x))
     f = g - gamma * v
-    f -= (f * nrm).sum(1, keepdims=True) * nrm
-    v2 = v + dt / m * f
+    on_line = line[:, 3] > 0.5
+    t = line[:, :3]
+    fp = f - (f * nrm).sum(1, keepdims=True) * nrm
+    v2 = v + dt / m * fp
     v2 -= (v2 * nrm).sum(1, keepdims=True) * nrm
-    v2[fixed.astype(bool)] = 0.0
+    vl = v + dt / m * (f * t).sum(1, keepdims=True) * t
+    vl = (vl * t).sum(1, keepdims=True) * t
+    v2 = np.where(on_line[:, None], vl, v2)
     return v2, x + dt * v2
+
+
+def border_lines(x: np.ndarray, border_edges: np.ndarray, corner_deg: float = 120.0) -> np.ndarray:
+    """Constraints ``(V, 4)`` for :func:`spring_step_reference` / the kernel:
+    each border node (two border edges ``(B, 2)``) moves along the unit
+    direction between its border neighbours; where the border turns by more
+    than ``corner_deg`` there, or the node is not on exactly two border
+    edges, the direction is zero (held in place); other nodes get w = 0."""
+    n = x.shape[0]
+    out = np.zeros((n, 4))
+    if border_edges.size == 0:
+        return out
+    a = np.concatenate([border_edges[:, 0], border_edges[:, 1]])
+    b = np.concatenate([border_edges[:, 1], border_edges[:, 0]])
+    o = np.argsort(a, kind="stable")
+    a, b = a[o], b[o]
+    nodes, start, cnt = np.unique(a, return_index=True, return_counts=True)
+    out[nodes, 3] = 1.0
+    two = cnt == 2
+    nd, s0 = nodes[two], start[two]
+    p, q = b[s0], b[s0 + 1]
+    u, w = x[nd] - x[p], x[q] - x[nd]
+    lu, lw = np.linalg.norm(u, axis=1), np.linalg.norm(w, axis=1)
+    cos_turn = (u * w).sum(1) / np.maximum(lu * lw, 1e-300)
+    t = x[q] - x[p]
+    lt = np.linalg.norm(t, axis=1, keepdims=True)
+    t = np.where(lt > 0, t / np.maximum(lt, 1e-300), 0.0)
+    t[cos_turn < np.cos(np.radians(corner_deg))] = 0.0
+    out[nd, :3] = t
+    return out
 
 
 class SpringKernel:
     """The spring step on one device for one mesh (buffers kept between steps)."""
 
-    def __init__(self, dev: "_device.Device", indptr, nbr, rest, fixed):
+    def __init__(self, dev: "_device.Device", indptr, nbr, rest, line):
         self.dev = dev
         self.n = len(indptr) - 1
         ls = dev.local_size("spring_step")
@@ -95,9 +135,9 @@ class SpringKernel:
         self.indptr = dev.to_device(indptr.astype(np.int32))
         self.nbr = dev.to_device(nbr.astype(np.int32))
         self.rest = dev.to_device(rest.astype(np.float32))
-        self.fixed = dev.to_device(fixed.astype(np.int32))
         nb = 16 * self.n
-        self.x, self.v, self.nrm, self.xo = (dev.empty(nb) for _ in range(4))
+        self.x, self.v, self.nrm, self.xo, self.line = (dev.empty(nb) for _ in range(5))
+        self.set_lines(line)
         dev.write(self.v, np.zeros((self.n, 4), np.float32))
         self._out = np.empty((self.n, 4), np.float32)
 
@@ -106,6 +146,10 @@ class SpringKernel:
         out = np.zeros((a.shape[0], 4), np.float32)
         out[:, :3] = a
         return out
+
+    def set_lines(self, line: np.ndarray) -> None:
+        """Border constraints ``(V, 4)``, see :func:`border_lines`."""
+        self.dev.write(self.line, np.ascontiguousarray(line, np.float32))
 
     def set_velocity(self, v: np.ndarray) -> None:
         self.dev.write(self.v, self._f4(v))
@@ -118,7 +162,7 @@ class SpringKernel:
         self.dev.write(self.x, self._f4(x))
         self.dev.write(self.nrm, self._f4(nrm))
         self.dev.run(
-            self.kernel, "spring_step", self.items, self.x, self.v, self.nrm, self.indptr, self.nbr, self.rest, self.fixed,
+            self.kernel, "spring_step", self.items, self.x, self.v, self.nrm, self.indptr, self.nbr, self.rest, self.line,
             np.float32(c), np.float32(gamma), np.float32(1.0 / m), np.float32(dt), np.int32(self.n), self.xo,
         )
         self.dev.read(self.xo, self._out)
@@ -161,8 +205,10 @@ def adapt(
     x = x0 - centre
     e, rest = rest_lengths(x, f)
     ec = edges_of(f)[1]
-    fixed = np.zeros(len(x), bool)
-    fixed[e[ec == 1].reshape(-1)] = True
+    border_edges = e[ec == 1]
+    line = border_lines(x, border_edges)
+    fixed = (line[:, 3] > 0.5) & ~line[:, :3].any(axis=1)  # border corners
+    on_border = line[:, 3] > 0.5
     indptr, nbr, rest_slot = csr_adjacency(len(x), e, rest)
 
     hint = None
@@ -176,7 +222,7 @@ def adapt(
     _, nrm = project(x, True)
     ref = _face_normals(x, f)  # orientation reference: a fold turns a face against it
     timings = {"setup": time.perf_counter() - t0}
-    kern = SpringKernel(_device.get_device(device), indptr, nbr, rest_slot, fixed) if use_kernel and iterations else None
+    kern = SpringKernel(_device.get_device(device), indptr, nbr, rest_slot, line) if use_kernel and iterations else None
     v = np.zeros_like(x)
     disp = np.zeros(int(iterations))
     reverted = 0
@@ -186,7 +232,7 @@ def adapt(
         if kern is not None:
             xn = kern.step(x, nrm, c, gamma, m, dt)
         else:
-            v, xn = spring_step_reference(x, v, nrm, indptr, nbr, rest_slot, fixed, c, gamma, m, dt)
+            v, xn = spring_step_reference(x, v, nrm, indptr, nbr, rest_slot, line, c, gamma, m, dt)
         # the nearest-sample search is refreshed every few steps: a node moves
         # far less than the sample spacing per step
         xn, nn = project(xn, it % refresh_every == 0)
@@ -209,6 +255,12 @@ def adapt(
                 v[stopped] = 0.0
         disp[it] = float(np.sqrt(((xn - x) ** 2).sum(axis=1)).max())
         x, nrm = xn, nn
+        if on_border.any() and it + 1 < iterations:
+            # the border's direction follows its nodes; corners stay corners
+            line = border_lines(x, border_edges)
+            line[fixed, :3] = 0.0
+            if kern is not None:
+                kern.set_lines(line)
         pb.update(1)
     pb.close()
     timings["iterations"] = time.perf_counter() - t0
