@@ -143,6 +143,35 @@ def test_bunny_k800_quality_improves_and_error_stays(bunny_points):
     assert mean_dist(r.vertices) <= 1.10 * mean_dist(r.initial_vertices)
 
 
+@pytest.mark.parametrize(
+    "name,k", [("rocker-arm.obj", 200), ("rocker-arm.obj", 800), ("fandisk.obj", 400), ("stanford-bunny.obj", 800)]
+)
+@pytest.mark.parametrize("mode", ["points", "mesh"])
+def test_no_face_points_against_the_surface(name, k, mode):
+    """After adaptation (almost) no face normal points against the input
+    mesh's normal at its centroid and at its three corners.  The fan mesh
+    had up to 19 fully inverted faces on the bunny mesh and 15 on the rocker
+    arm points; they are unfolded before the springs run.  Measured here at
+    seeds 0-1: 0-2 faces of about 4,800 are left, so the issue's "none" is
+    not met yet and the bound is 1 in 2,000."""
+    from topoest_cl.normals import mesh_normals
+    from topoest_cl.surface import MeshSurface
+
+    v, f = io.read_mesh(data_file(name))
+    truth = MeshSurface(v, f, mesh_normals(v, f))
+    r = estimate(v if mode == "points" else (v, f), k)
+    x, t = r.vertices, r.faces
+    n = np.cross(x[t[:, 1]] - x[t[:, 0]], x[t[:, 2]] - x[t[:, 0]])
+    probes = [x[t].mean(axis=1)] + [x[t[:, j]] for j in range(3)]
+    d = np.stack([(n * truth.project_with_normals(p)[1]).sum(axis=1) for p in probes])
+    if (d[0] < 0).sum() > len(t) / 2:  # an open surface may come out the other way round
+        d = -d
+    assert (d < 0).all(axis=0).sum() <= len(t) / 2000
+    # at centroids only: a coarse face across a sharp crease or a thin rim may
+    # read the far side (measured: up to 7 of 1,200 on the rocker arm at K = 200)
+    assert (d[0] < 0).mean() < 0.01
+
+
 def test_mesh_input_adapts_on_the_input_mesh():
     import open3d as o3d
 

@@ -37,12 +37,14 @@ def assert_cts(r, genus=None, loops=None, components=1):
     if t.boundary_loops == 0 and t.components == 1:
         vol = np.einsum("ij,ij->", v[f[:, 0]], np.cross(v[f[:, 1]], v[f[:, 2]]))
         assert vol > 0, "closed surface not oriented outward"
-    # adaptation keeps the faces and folds none of them
+    # adaptation keeps the faces and folds none of them: a face may turn over
+    # only where it was folded against the surface and got unfolded
     if r.initial_vertices is not None:
         w = r.initial_vertices
         n0 = np.cross(w[f[:, 1]] - w[f[:, 0]], w[f[:, 2]] - w[f[:, 0]])
         n1 = np.cross(v[f[:, 1]] - v[f[:, 0]], v[f[:, 2]] - v[f[:, 0]])
-        assert ((n0 * n1).sum(1) > 0).all(), "a triangle folded over during adaptation"
+        turned = int(((n0 * n1).sum(1) <= 0).sum())
+        assert turned <= r.stats.get("adapt_unfolded_faces", 0), "a triangle folded over during adaptation"
     # the polyhedral model: polygon i is a chain of distinct junctions around
     # mesh vertex i (the centroid of patch i), each step a fan triangle
     assert len(r.polygons) == r.stats["patches"] == len(r.centroids)

@@ -46,6 +46,7 @@ class AdaptResult:
     max_displacement: np.ndarray
     timings: dict[str, float] = field(default_factory=dict)
     reverted: int = 0
+    unfolded: int = 0
 
 
 def rest_lengths(vertices: np.ndarray, faces: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -175,6 +176,66 @@ def _face_normals(x: np.ndarray, f: np.ndarray) -> np.ndarray:
     return np.stack([u[:, 1] * w[:, 2] - u[:, 2] * w[:, 1], u[:, 2] * w[:, 0] - u[:, 0] * w[:, 2], u[:, 0] * w[:, 1] - u[:, 1] * w[:, 0]], 1)
 
 
+def _against(fn: np.ndarray, f: np.ndarray, onrm: np.ndarray) -> np.ndarray:
+    """Faces ``(T,) bool`` whose normal ``fn (T, 3)`` points against the mean
+    oriented surface normal of their nodes."""
+    return (fn * (onrm[f[:, 0]] + onrm[f[:, 1]] + onrm[f[:, 2]])).sum(axis=1) <= 0
+
+
+def _folded(x: np.ndarray, f: np.ndarray, onrm: np.ndarray) -> np.ndarray:
+    """:func:`_against` for positions ``x (V, 3)``."""
+    return _against(_face_normals(x, f), f, onrm)
+
+
+def _untangle(x, f, onrm, indptr, nbr, on_border, project, rounds: int = 30):
+    """Unfold faces that the topology stage left against the surface: nodes
+    of folded faces (not on the border) move to the mean of their neighbours
+    in their tangent plane and back onto the surface (after a third of the
+    ``rounds``, their neighbours too), until no face is folded; a move that would shrink an
+    unfolded face below 1 % of its area is not made (repeated means can
+    pull a whole region into one point).  Returns positions, oriented normals and the
+    number of faces turned over (unfolded)."""
+    fold = _folded(x, f, onrm)
+    if not fold.any():
+        return x, onrm, 0
+    fn0 = _face_normals(x, f)
+    a0 = np.linalg.norm(fn0, axis=1)
+    deg = np.diff(indptr)
+    own = np.repeat(np.arange(len(x)), deg)
+    grow = np.zeros(len(x), bool)
+    for r in range(rounds):
+        move = np.zeros(len(x), bool)
+        move[f[fold].reshape(-1)] = True
+        if r >= rounds // 3:  # stubborn folds: take the neighbours along
+            grow |= move
+            nb = np.zeros(len(x), bool)
+            nb[nbr[grow[own]]] = True
+            move |= nb
+        move &= ~on_border
+        if not move.any():
+            break
+        mean = np.zeros_like(x)
+        for d in range(3):
+            mean[:, d] = np.bincount(own, weights=x[nbr, d], minlength=len(x))
+        mean /= np.maximum(deg, 1)[:, None]
+        dx = mean[move] - x[move]
+        dx -= (dx * onrm[move]).sum(axis=1, keepdims=True) * onrm[move]
+        p, n = project(x[move] + dx, True)
+        xn, on = x.copy(), onrm.copy()
+        xn[move] = p
+        on[move] = n * np.where((n * onrm[move]).sum(axis=1) < 0, -1.0, 1.0)[:, None]
+        small = (np.linalg.norm(_face_normals(xn, f), axis=1) < 0.01 * a0) & ~fold
+        if small.any():
+            back = np.zeros(len(x), bool)
+            back[f[small].reshape(-1)] = True
+            xn[back], on[back] = x[back], onrm[back]
+        x, onrm = xn, on
+        fold = _folded(x, f, onrm)
+        if not fold.any():
+            break
+    return x, onrm, int(((_face_normals(x, f) * fn0).sum(axis=1) <= 0).sum())
+
+
 def adapt(
     vertices: np.ndarray,
     faces: np.ndarray,
@@ -220,7 +281,36 @@ def adapt(
         return p - centre, n
 
     _, nrm = project(x, True)
-    ref = _face_normals(x, f)  # orientation reference: a fold turns a face against it
+    # surface normals turned to the mesh's side (point normals are unoriented)
+    vn = np.zeros_like(x)
+    fn0 = _face_normals(x, f)
+    for j in range(3):
+        np.add.at(vn, f[:, j], fn0)
+    if getattr(surface, "is_mesh", False):
+        # an input mesh's normals are oriented: one sign for the whole mesh
+        # (per node it would follow a fold instead of exposing it)
+        side = np.full((len(x), 1), -1.0 if (vn * nrm).sum() < 0 else 1.0)
+    else:
+        # per node, from the mesh normal summed over two rings: a fold of a
+        # few faces does not turn it
+        own = np.repeat(np.arange(len(x)), np.diff(indptr))
+        for _ in range(2):
+            acc = vn.copy()
+            for d in range(3):
+                acc[:, d] += np.bincount(own, weights=vn[nbr, d], minlength=len(x))
+            vn = acc
+        side = np.where((vn * nrm).sum(axis=1) < 0, -1.0, 1.0)[:, None]
+    onrm = nrm * side
+    def project_once(q, refresh):
+        p, n, _ = surface.project_with_normals(q + centre)
+        return p - centre, n
+
+    x, nrm, unfolded = _untangle(x, f, onrm, indptr, nbr, on_border, project_once)
+    # orientation reference: a fold turns a face against it (its normal at
+    # the start, or after unfolding for the faces the unfolding turned over)
+    ref = _face_normals(x, f)
+    ref = np.where(((ref * fn0).sum(axis=1) > 0)[:, None], fn0, ref)
+    was = _folded(x, f, nrm)  # still folded after the unfolding: no step's doing
     timings = {"setup": time.perf_counter() - t0}
     kern = SpringKernel(_device.get_device(device), indptr, nbr, rest_slot, line) if use_kernel and iterations else None
     v = np.zeros_like(x)
@@ -236,15 +326,23 @@ def adapt(
         # the nearest-sample search is refreshed every few steps: a node moves
         # far less than the sample spacing per step
         xn, nn = project(xn, it % refresh_every == 0)
+        nn *= np.where((nn * nrm).sum(axis=1) < 0, -1.0, 1.0)[:, None]
         xn[fixed], nn[fixed] = x[fixed], nrm[fixed]
         stopped = np.zeros(len(x), bool)
         for _ in range(8):  # undoing a node can fold a neighbouring face: repeat
-            fold = (_face_normals(xn, f) * ref).sum(axis=1) <= 0
+            fn = _face_normals(xn, f)
+            against = _against(fn, f, nn)
+            fold = ((fn * ref).sum(axis=1) <= 0) | (against & ~was)
             if not fold.any():
+                was = against
                 break
             bad = unique1d(f[fold])
             xn[bad], nn[bad] = x[bad], nrm[bad]
             stopped[bad] = True
+        else:
+            if fold.any():  # still folding: this step is undone as a whole
+                xn, nn = x.copy(), nrm.copy()
+                stopped[:] = True
         if stopped.any():
             reverted += int(stopped.sum())
             if kern is not None:
@@ -266,4 +364,4 @@ def adapt(
     timings["iterations"] = time.perf_counter() - t0
     out = x + centre
     out[fixed] = x0[fixed]  # exactly, not up to the centring round-off
-    return AdaptResult(vertices=out, max_displacement=disp, timings=timings, reverted=reverted)
+    return AdaptResult(vertices=out, max_displacement=disp, timings=timings, reverted=reverted, unfolded=unfolded)
