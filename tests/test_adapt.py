@@ -70,6 +70,88 @@ def test_spring_kernel_matches_numpy_reference(cl_device, fan_mesh):
     assert np.abs((d * t[slide]).sum(1)).max() > 0
 
 
+def test_projection_kernel_matches_numpy_reference(cl_device, fan_mesh):
+    from topoest_cl.adapt import SpringKernel, project_nodes_reference
+
+    v, f, surf = fan_mesh
+    rng = np.random.default_rng(1)
+    q = v + rng.normal(scale=0.01, size=v.shape)  # nodes a little off the unit sphere
+    fit = surf.fit_rows(surf.nearest(q)).astype(np.float32).astype(np.float64)
+    n_prev = v * np.where(rng.random(len(v)) < 0.5, -1.0, 1.0)[:, None]  # both sides: the kernel turns to them
+    fixed = rng.random(len(v)) < 0.05
+    n, nb = len(v), 16 * len(v)
+    kern = cl_device.kernel("project", "project_nodes")
+    ls = cl_device.local_size("project_nodes")
+    bufs = [cl_device.to_device(SpringKernel._f4(a)) for a in (q, v, n_prev)]
+    fitb, fixb = cl_device.to_device(fit.astype(np.float32)), cl_device.to_device(fixed.astype(np.int32))
+    xo, no, db = cl_device.empty(nb), cl_device.empty(nb), cl_device.empty(4 * (n + 7))
+    cl_device.run(kern, "project_nodes", -(-n // ls) * ls, bufs[0], fitb, bufs[1], bufs[2], fixb, np.int32(n), xo, no, db, np.int32(7))
+    out4 = np.empty((n, 4), np.float32)
+    xk = cl_device.read(xo, out4.copy())[:, :3]
+    nk = cl_device.read(no, out4.copy())[:, :3]
+    dk = cl_device.read(db, np.empty(n + 7, np.float32))[7:]
+    xr, nr, dr = project_nodes_reference(q, fit, v, n_prev, fixed)
+    np.testing.assert_allclose(xk, xr, atol=2e-5)
+    np.testing.assert_allclose(nk, nr, atol=2e-4)
+    np.testing.assert_allclose(dk, dr, atol=2e-5)
+    assert np.abs(np.linalg.norm(xr[~fixed], axis=1) - 1).max() < 2e-3  # back on the sphere
+    assert np.all(xk[fixed] == v[fixed].astype(np.float32)) and np.all(dk[fixed] == 0)
+    assert ((nk * n_prev).sum(1) > 0).all()
+
+
+def test_fold_kernels_match_numpy_reference(cl_device, fan_mesh):
+    from topoest_cl.adapt import SpringKernel, _face_normals, fold_check_reference
+
+    v, f, _ = fan_mesh
+    rng = np.random.default_rng(2)
+    x = v + rng.normal(scale=0.04, size=v.shape)  # rough enough to fold some faces
+    nrm = v * np.where(rng.random(len(v)) < 0.02, -1.0, 1.0)[:, None]
+    ref = _face_normals(v, f)
+    was = rng.random(len(f)) < 0.1
+    fold_r, against_r = fold_check_reference(x, nrm, f, ref, was)
+    assert 0 < fold_r.sum() < len(f) // 2 and against_r.any()
+    n, t = len(v), len(f)
+    fk, rk = cl_device.kernel("folds", "fold_check"), cl_device.kernel("folds", "revert_nodes")
+    xb, nb = cl_device.to_device(SpringKernel._f4(x)), cl_device.to_device(SpringKernel._f4(nrm))
+    fb = cl_device.to_device(f.astype(np.int32))
+    refb, wasb = cl_device.to_device(SpringKernel._f4(ref)), cl_device.to_device(was.astype(np.uint8))
+    foldb, agb = cl_device.empty(t), cl_device.empty(t)
+    ls = cl_device.local_size("fold_check")
+    cl_device.run(fk, "fold_check", -(-t // ls) * ls, xb, nb, fb, refb, wasb, np.int32(t), foldb, agb)
+    fold_k = cl_device.read(foldb, np.empty(t, np.uint8)).astype(bool)
+    ag_k = cl_device.read(agb, np.empty(t, np.uint8)).astype(bool)
+    np.testing.assert_array_equal(fold_k, fold_r)
+    np.testing.assert_array_equal(ag_k, against_r)
+    # undo: every node of a folded face goes back, with zero velocity and move
+    order = np.argsort(f.reshape(-1), kind="stable")
+    ptr = np.r_[0, np.cumsum(np.bincount(f.reshape(-1), minlength=n))]
+    x_prev = v.copy()
+    xnb, nnb = cl_device.empty(16 * n), cl_device.empty(16 * n)
+    cl_device.write(xnb, SpringKernel._f4(x))
+    cl_device.write(nnb, SpringKernel._f4(nrm))
+    vel = cl_device.empty(16 * n)
+    cl_device.write(vel, np.ones((n, 4), np.float32))
+    stopb, dispb = cl_device.empty(2 * n), cl_device.empty(8 * n)
+    cl_device.write(stopb, np.zeros(2 * n, np.uint8))
+    cl_device.write(dispb, np.ones(2 * n, np.float32))
+    lr = cl_device.local_size("revert_nodes")
+    cl_device.run(rk, "revert_nodes", -(-n // lr) * lr, cl_device.to_device(ptr.astype(np.int32)),
+                  cl_device.to_device((order // 3).astype(np.int32)), foldb, cl_device.to_device(SpringKernel._f4(x_prev)),
+                  cl_device.to_device(SpringKernel._f4(v)), np.int32(n), xnb, nnb, vel, stopb, dispb, np.int32(n))
+    bad = np.zeros(n, bool)
+    bad[f[fold_r].reshape(-1)] = True
+    xk = cl_device.read(xnb, np.empty((n, 4), np.float32))[:, :3]
+    np.testing.assert_array_equal(xk[bad], x_prev[bad].astype(np.float32))
+    np.testing.assert_array_equal(xk[~bad], x[~bad].astype(np.float32))
+    stop = cl_device.read(stopb, np.empty(2 * n, np.uint8))
+    np.testing.assert_array_equal(stop[n:].astype(bool), bad)
+    assert not stop[:n].any()
+    vk = cl_device.read(vel, np.empty((n, 4), np.float32))
+    assert (vk[bad] == 0).all() and (vk[~bad] == 1).all()
+    dk = cl_device.read(dispb, np.empty(2 * n, np.float32))
+    assert (dk[n:][bad] == 0).all() and (dk[n:][~bad] == 1).all() and (dk[:n] == 1).all()
+
+
 def test_kernel_and_reference_runs_agree(fan_mesh):
     v, f, surf = fan_mesh
     a = adapt(v, f, surf, iterations=50)

@@ -6,9 +6,12 @@ averaged over its two triangles (eq. 11).  Nodes of mass ``m`` with damping
 ``gamma`` are moved by explicit Euler steps (eqs. 7-10) in the tangent plane
 of the sampled surface and then projected back onto it, so the angles
 improve while the approximation error stays put.  The spring step is the
-OpenCL kernel ``kernels/springs.cl``; the re-projection is NumPy/SciPy (a
-KD-tree lookup of a quadric fitted once per input point, or the closest point
-on an input mesh).
+OpenCL kernel ``kernels/springs.cl``.  On a point cloud the whole step stays
+on the device: re-projection onto the quadric fitted at each node's nearest
+input sample (``kernels/project.cl``; the KD-tree search for that sample is
+refreshed on the host every few steps) and the fold check and undo
+(``kernels/folds.cl``).  On an input mesh the re-projection is the closest
+point on it (open3d), on the host.
 
 Sign convention: eq. (7) reads f - gamma v - g with g = sum_j s_ij; we take
 the internal force as +sum_j s_ij (a stretched spring pulls its ends
@@ -20,9 +23,10 @@ to instead of a drifting one.  Border nodes move along the border only:
 the force on them is projected onto the direction between their two border
 neighbours (then re-projected onto the surface), so the border keeps its
 place while its triangles improve; where the border turns by more than
-45 degrees (a corner) the node stays fixed, so the border keeps its shape.
-A step that would turn a triangle against the surface (a fold) is undone for
-that triangle's nodes.
+120 degrees (a corner) the node stays fixed, so the border keeps its shape.
+Faces that the topology stage left folded against the surface are unfolded
+first (:func:`_untangle`); a step that would turn a triangle over, or
+against its nodes' surface normals, is undone for that triangle's nodes.
 """
 
 from __future__ import annotations
@@ -49,12 +53,13 @@ class AdaptResult:
     unfolded: int = 0
 
 
-def rest_lengths(vertices: np.ndarray, faces: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Unique edges ``(E, 2)`` and their rest lengths ``(E,)`` (eqs. 11-12)."""
+def rest_lengths(vertices: np.ndarray, faces: np.ndarray, edges=None) -> tuple[np.ndarray, np.ndarray]:
+    """Unique edges ``(E, 2)`` and their rest lengths ``(E,)`` (eqs. 11-12);
+    ``edges``: :func:`topology.edges_of` of the faces, if already at hand."""
     v, f = np.asarray(vertices, np.float64), np.asarray(faces, np.int64)
     area = 0.5 * np.linalg.norm(np.cross(v[f[:, 1]] - v[f[:, 0]], v[f[:, 2]] - v[f[:, 0]]), axis=1)
     side = np.sqrt(4.0 * np.sqrt(3.0) / 3.0 * area)
-    e, cnt, fe = edges_of(f)
+    e, cnt, fe = edges if edges is not None else edges_of(f)
     total = np.bincount(fe.reshape(-1), weights=np.repeat(side, 3), minlength=len(e))
     return e, total / cnt
 
@@ -162,12 +167,16 @@ class SpringKernel:
     def step(self, x: np.ndarray, nrm: np.ndarray, c: float, gamma: float, m: float, dt: float) -> np.ndarray:
         self.dev.write(self.x, self._f4(x))
         self.dev.write(self.nrm, self._f4(nrm))
-        self.dev.run(
-            self.kernel, "spring_step", self.items, self.x, self.v, self.nrm, self.indptr, self.nbr, self.rest, self.line,
-            np.float32(c), np.float32(gamma), np.float32(1.0 / m), np.float32(dt), np.int32(self.n), self.xo,
-        )
+        self.run(self.x, self.nrm, self.xo, c, gamma, m, dt)
         self.dev.read(self.xo, self._out)
         return self._out[:, :3].astype(np.float64)
+
+    def run(self, x_buf, nrm_buf, out_buf, c: float, gamma: float, m: float, dt: float) -> None:
+        """One step on device buffers (float4 positions and normals in, positions out)."""
+        self.dev.run(
+            self.kernel, "spring_step", self.items, x_buf, self.v, nrm_buf, self.indptr, self.nbr, self.rest, self.line,
+            np.float32(c), np.float32(gamma), np.float32(1.0 / m), np.float32(dt), np.int32(self.n), out_buf,
+        )
 
 
 def _face_normals(x: np.ndarray, f: np.ndarray) -> np.ndarray:
@@ -236,6 +245,155 @@ def _untangle(x, f, onrm, indptr, nbr, on_border, project, rounds: int = 30):
     return x, onrm, int(((_face_normals(x, f) * fn0).sum(axis=1) <= 0).sum())
 
 
+def _undo_folds(x, nrm, xn, nn, f, ref, was):
+    """Undo the moves of one step that fold a face (see :func:`adapt`):
+    returns positions, normals, the next step's ``was`` and the nodes
+    stopped ``(V,) bool``."""
+    stopped = np.zeros(len(x), bool)
+    for _ in range(8):  # undoing a node can fold a neighbouring face: repeat
+        fn = _face_normals(xn, f)
+        against = _against(fn, f, nn)
+        fold = ((fn * ref).sum(axis=1) <= 0) | (against & ~was)
+        if not fold.any():
+            return xn, nn, against, stopped
+        bad = unique1d(f[fold])
+        xn, nn = xn.copy(), nn.copy()
+        xn[bad], nn[bad] = x[bad], nrm[bad]
+        stopped[bad] = True
+    stopped[:] = True  # still folding: this step is undone as a whole
+    return x.copy(), nrm.copy(), was, stopped
+
+
+def project_nodes_reference(q, fit, x_prev, n_prev, fixed):
+    """NumPy reference of ``project_nodes``: positions and normals ``(V, 3)``
+    and each node's move ``(V,)``; ``fit (V, 18)`` per node, see
+    :meth:`surface.PointSurface.fit_rows`."""
+    from .surface import PointSurface
+
+    p, n = PointSurface._evaluate(q, fit[:, 0:3], fit[:, 3:6], fit[:, 6:9], fit[:, 9:12], fit[:, 12:18])
+    n = n * np.where((n * n_prev).sum(axis=1) < 0, -1.0, 1.0)[:, None]
+    fx = fixed.astype(bool)
+    p[fx], n[fx] = x_prev[fx], n_prev[fx]
+    return p, n, np.linalg.norm(p - x_prev, axis=1)
+
+
+def fold_check_reference(x, nrm, f, ref, was):
+    """NumPy reference of ``fold_check``: ``fold`` and ``against`` ``(T,) bool``."""
+    fn = _face_normals(x, f)
+    against = _against(fn, f, nrm)
+    return ((fn * ref).sum(axis=1) <= 0) | (against & ~was.astype(bool)), against
+
+
+class _DeviceSteps:
+    """The adaptation loop kept on the device (point-cloud surfaces): spring
+    step, re-projection (``kernels/project.cl``), fold check and undo
+    (``kernels/folds.cl``) run as kernels back to back; per step the host
+    reads one byte per face, and joins in only to refresh each node's
+    nearest sample every few steps (and if a fold survives 8 undo rounds).
+    Each step's node moves and stops are kept on the device until the end."""
+
+    def __init__(self, dev, spring: SpringKernel, f, ref, fixed, x, nrm, was, iterations: int):
+        self.dev, self.spring = dev, spring
+        self.n, self.t = x.shape[0], f.shape[0]
+        self.proj = dev.kernel("project", "project_nodes")
+        self.fk = dev.kernel("folds", "fold_check")
+        self.rk = dev.kernel("folds", "revert_nodes")
+        ls_p, ls_f, ls_r = (dev.local_size(k) for k in ("project_nodes", "fold_check", "revert_nodes"))
+        self.items_p = -(-self.n // ls_p) * ls_p
+        self.items_f = -(-self.t // ls_f) * ls_f
+        self.items_r = -(-self.n // ls_r) * ls_r
+        self.faces = dev.to_device(f.astype(np.int32))
+        self.ref = dev.to_device(SpringKernel._f4(ref))
+        self.fixed = dev.to_device(fixed.astype(np.int32))
+        # node -> triangles (CSR) for the undo gather
+        nodes = f.reshape(-1)
+        order = np.argsort(nodes, kind="stable")
+        vf_ptr = np.zeros(self.n + 1, np.int64)
+        np.add.at(vf_ptr, nodes + 1, 1)
+        self.vf_ptr = dev.to_device(np.cumsum(vf_ptr).astype(np.int32))
+        self.vf_idx = dev.to_device((order // 3).astype(np.int32))
+        self.iterations = int(iterations)
+        self.fit = dev.empty(72 * self.n)
+        self.xs = dev.empty(16 * self.n)
+        self.xb = [dev.empty(16 * self.n), dev.empty(16 * self.n)]
+        self.nb = [dev.empty(16 * self.n), dev.empty(16 * self.n)]
+        self.wb = [dev.empty(self.t), dev.empty(self.t)]
+        self.foldb = dev.empty(self.t)
+        self.dispb = dev.empty(4 * self.n * self.iterations)
+        self.stopb = dev.empty(self.n * self.iterations)
+        dev.write(self.stopb, np.zeros(self.n * self.iterations, np.uint8))
+        self.cur = 0
+        dev.write(self.xb[0], SpringKernel._f4(x))
+        dev.write(self.nb[0], SpringKernel._f4(nrm))
+        dev.write(self.wb[0], was.astype(np.uint8))
+        self._f4buf = np.empty((self.n, 4), np.float32)
+        self._fold = np.empty(self.t, np.uint8)
+
+    def _get(self, buf) -> np.ndarray:
+        return self.dev.read(buf, self._f4buf)[:, :3].astype(np.float64)
+
+    def positions(self) -> np.ndarray:
+        return self._get(self.xb[self.cur])
+
+    def spring_out(self) -> np.ndarray:
+        return self._get(self.xs)
+
+    def set_fits(self, fit: np.ndarray) -> None:
+        self.dev.write(self.fit, np.ascontiguousarray(fit, np.float32))
+
+    def _check_and_undo(self, a: int, b: int, off: int, read: bool) -> bool:
+        dev = self.dev
+        dev.run(self.fk, "fold_check", self.items_f, self.xb[b], self.nb[b], self.faces, self.ref, self.wb[a],
+                np.int32(self.t), self.foldb, self.wb[b])
+        if read and not dev.read(self.foldb, self._fold).any():
+            return False
+        dev.run(self.rk, "revert_nodes", self.items_r, self.vf_ptr, self.vf_idx, self.foldb, self.xb[a], self.nb[a],
+                np.int32(self.n), self.xb[b], self.nb[b], self.spring.v, self.stopb, self.dispb, np.int32(off))
+        return True
+
+    def step(self, it: int, f, ref) -> None:
+        """After the spring step into ``xs``: re-project, undo folds, accept."""
+        import pyopencl as cl
+
+        a, b = self.cur, 1 - self.cur
+        off = it * self.n
+        self.dev.run(self.proj, "project_nodes", self.items_p, self.xs, self.fit, self.xb[a], self.nb[a], self.fixed,
+                     np.int32(self.n), self.xb[b], self.nb[b], self.dispb, np.int32(off))
+        # two undo rounds without waiting (a round with no fold changes nothing),
+        # then check and read until clean
+        self._check_and_undo(a, b, off, read=False)
+        self._check_and_undo(a, b, off, read=False)
+        for _ in range(6):
+            if not self._check_and_undo(a, b, off, read=True):
+                break
+        else:
+            # still folding: the host undoes what is left (rare)
+            q = self.dev.queue
+            x, nrm = self._get(self.xb[a]), self._get(self.nb[a])
+            xn, nn = self._get(self.xb[b]), self._get(self.nb[b])
+            was = self.dev.read(self.wb[a], np.empty(self.t, np.uint8)).astype(bool)
+            xn, nn, was, stop = _undo_folds(x, nrm, xn, nn, f, ref, was)
+            self.dev.write(self.xb[b], SpringKernel._f4(xn))
+            self.dev.write(self.nb[b], SpringKernel._f4(nn))
+            self.dev.write(self.wb[b], was.astype(np.uint8))
+            vv = self.spring.velocity()
+            vv[stop] = 0.0
+            self.spring.set_velocity(vv)
+            cl.enqueue_copy(q, self.dispb, np.linalg.norm(xn - x, axis=1).astype(np.float32), dst_offset=4 * off)
+            st = np.empty(self.n, np.uint8)
+            cl.enqueue_copy(q, st, self.stopb, src_offset=off)
+            cl.enqueue_copy(q, self.stopb, (st | stop).astype(np.uint8), dst_offset=off)
+        self.cur = b
+
+    def finish(self) -> tuple[np.ndarray, np.ndarray, int]:
+        """Positions ``(V, 3)``, largest move per step and the node stops in all."""
+        disp = np.empty(self.n * self.iterations, np.float32)
+        stop = np.empty(self.n * self.iterations, np.uint8)
+        self.dev.read(self.dispb, disp)
+        self.dev.read(self.stopb, stop)
+        return self.positions(), disp.reshape(self.iterations, self.n).max(axis=1).astype(np.float64), int(stop.sum())
+
+
 def adapt(
     vertices: np.ndarray,
     faces: np.ndarray,
@@ -248,7 +406,7 @@ def adapt(
     dt: float = 0.05,
     device: "_device.Device | str | None" = None,
     use_kernel: bool = True,
-    refresh_every: int = 5,
+    refresh_every: int = 10,
 ) -> AdaptResult:
     """Adapt a triangle mesh (vertices ``(V, 3)``, faces ``(T, 3)``) on
     ``surface`` (a :mod:`surface` object: ``project_with_normals``) for
@@ -264,8 +422,9 @@ def adapt(
     # float32 kernel on coordinates centred on the mesh
     centre = x0.mean(axis=0)
     x = x0 - centre
-    e, rest = rest_lengths(x, f)
-    ec = edges_of(f)[1]
+    eof = edges_of(f)
+    e, rest = rest_lengths(x, f, eof)
+    ec = eof[1]
     border_edges = e[ec == 1]
     line = border_lines(x, border_edges)
     fixed = (line[:, 3] > 0.5) & ~line[:, :3].any(axis=1)  # border corners
@@ -313,53 +472,56 @@ def adapt(
     was = _folded(x, f, nrm)  # still folded after the unfolding: no step's doing
     timings = {"setup": time.perf_counter() - t0}
     kern = SpringKernel(_device.get_device(device), indptr, nbr, rest_slot, line) if use_kernel and iterations else None
+    on_device = kern is not None and hasattr(surface, "fit_rows")
+    steps = _DeviceSteps(kern.dev, kern, f, ref, fixed, x, nrm, was, int(iterations)) if on_device else None
     v = np.zeros_like(x)
     disp = np.zeros(int(iterations))
     reverted = 0
     t0 = time.perf_counter()
     pb = progress.bar(int(iterations), "adaptation")
     for it in range(int(iterations)):
-        if kern is not None:
-            xn = kern.step(x, nrm, c, gamma, m, dt)
+        # the nearest-sample search is refreshed every few steps: nodes move
+        # little per step (bunny, K = 800 and 1,500: the same angles, Q and
+        # mean distance to 0.1 % with a refresh every 1, 5 or 10 steps)
+        refresh = it % refresh_every == 0
+        if steps is not None:
+            kern.run(steps.xb[steps.cur], steps.nb[steps.cur], steps.xs, c, gamma, m, dt)
+            if refresh:
+                q = steps.spring_out()
+                fit = surface.fit_rows(surface.nearest(q + centre))
+                fit[:, 0:3] -= centre
+                steps.set_fits(fit)
+            steps.step(it, f, ref)
         else:
-            v, xn = spring_step_reference(x, v, nrm, indptr, nbr, rest_slot, line, c, gamma, m, dt)
-        # the nearest-sample search is refreshed every few steps: a node moves
-        # far less than the sample spacing per step
-        xn, nn = project(xn, it % refresh_every == 0)
-        nn *= np.where((nn * nrm).sum(axis=1) < 0, -1.0, 1.0)[:, None]
-        xn[fixed], nn[fixed] = x[fixed], nrm[fixed]
-        stopped = np.zeros(len(x), bool)
-        for _ in range(8):  # undoing a node can fold a neighbouring face: repeat
-            fn = _face_normals(xn, f)
-            against = _against(fn, f, nn)
-            fold = ((fn * ref).sum(axis=1) <= 0) | (against & ~was)
-            if not fold.any():
-                was = against
-                break
-            bad = unique1d(f[fold])
-            xn[bad], nn[bad] = x[bad], nrm[bad]
-            stopped[bad] = True
-        else:
-            if fold.any():  # still folding: this step is undone as a whole
-                xn, nn = x.copy(), nrm.copy()
-                stopped[:] = True
-        if stopped.any():
-            reverted += int(stopped.sum())
             if kern is not None:
-                vv = kern.velocity()
-                vv[stopped] = 0.0
-                kern.set_velocity(vv)
+                xn = kern.step(x, nrm, c, gamma, m, dt)
             else:
-                v[stopped] = 0.0
-        disp[it] = float(np.sqrt(((xn - x) ** 2).sum(axis=1)).max())
-        x, nrm = xn, nn
-        if on_border.any() and it + 1 < iterations:
+                v, xn = spring_step_reference(x, v, nrm, indptr, nbr, rest_slot, line, c, gamma, m, dt)
+            xn, nn = project(xn, refresh)
+            nn *= np.where((nn * nrm).sum(axis=1) < 0, -1.0, 1.0)[:, None]
+            xn[fixed], nn[fixed] = x[fixed], nrm[fixed]
+            xn, nn, was, stopped = _undo_folds(x, nrm, xn, nn, f, ref, was)
+            if stopped.any():
+                reverted += int(stopped.sum())
+                if kern is not None:
+                    vv = kern.velocity()
+                    vv[stopped] = 0.0
+                    kern.set_velocity(vv)
+                else:
+                    v[stopped] = 0.0
+            disp[it] = float(np.sqrt(((xn - x) ** 2).sum(axis=1)).max())
+            x, nrm = xn, nn
+        if on_border.any() and (it + 1) % refresh_every == 0 and it + 1 < iterations:
             # the border's direction follows its nodes; corners stay corners
+            if steps is not None:
+                x = steps.positions()
             line = border_lines(x, border_edges)
             line[fixed, :3] = 0.0
             if kern is not None:
                 kern.set_lines(line)
         pb.update(1)
+    if steps is not None:
+        x, disp, reverted = steps.finish()
     pb.close()
     timings["iterations"] = time.perf_counter() - t0
     out = x + centre

@@ -47,6 +47,12 @@ LOCAL_SIZE = {
     ("assign_nearest", "gpu"): 64,
     ("spring_step", "cpu"): 64,
     ("spring_step", "gpu"): 64,
+    ("project_nodes", "cpu"): 64,
+    ("project_nodes", "gpu"): 64,
+    ("fold_check", "cpu"): 64,
+    ("fold_check", "gpu"): 64,
+    ("revert_nodes", "cpu"): 64,
+    ("revert_nodes", "gpu"): 64,
 }
 
 #: Points handled by one work-item of the assignment kernel (float16 lanes).

@@ -150,19 +150,27 @@ class PointSurface(Surface):
         points ``(Q, 3)``, unit normals ``(Q, 3)`` and the input point used
         ``(Q,)``; pass that back as ``hint`` to skip the nearest-point search
         while the queries move by much less than the sample spacing."""
+        q = np.asarray(queries, np.float64)
+        idx = self.nearest(q) if hint is None else hint
+        t = self.fit_rows(idx)
+        return (*self._evaluate(q, t[:, 0:3], t[:, 3:6], t[:, 6:9], t[:, 9:12], t[:, 12:18]), idx)
+
+    def nearest(self, queries: np.ndarray) -> np.ndarray:
+        """Index ``(Q,)`` of the input point nearest each query ``(Q, 3)``."""
+        return self.tree.query(np.asarray(queries, np.float64), workers=-1)[1]
+
+    def fit_rows(self, idx: np.ndarray) -> np.ndarray:
+        """Quadric fits ``(Q, 18)`` at input points ``idx``: centre, e1, e2,
+        normal, then the six coefficients of :meth:`_fit` (fitted on first use)."""
         if self._fits is None:
-            # one (n, 18) table, so that each call gathers once; rows are fitted
-            # on first use, since the nodes visit only a fraction of the samples
+            # rows are fitted on first use: the nodes visit only a fraction of the samples
             self._fits = np.zeros((self.points.shape[0], 18))
             self._fitted = np.zeros(self.points.shape[0], bool)
-        q = np.asarray(queries, np.float64)
-        idx = self.tree.query(q, workers=-1)[1] if hint is None else hint
         missing = unique1d(idx[~self._fitted[idx]])
         if missing.size:
             self._fits[missing] = np.concatenate(self._fit(self.points[missing], None, None, 16), axis=1)
             self._fitted[missing] = True
-        t = self._fits[idx]
-        return (*self._evaluate(q, t[:, 0:3], t[:, 3:6], t[:, 6:9], t[:, 9:12], t[:, 12:18]), idx)
+        return self._fits[idx]
 
 
 class MeshSurface(Surface):

@@ -1,0 +1,62 @@
+// Fold check of one adaptation step, one work-item per triangle.
+//
+// A triangle folds when its normal turns against its reference normal (its
+// normal at the start of adaptation), or against the summed oriented surface
+// normals of its nodes unless it already pointed against them before the
+// step (was).  against receives the second test alone, the next step's was.
+
+__kernel void fold_check(__global const float4 *restrict x,
+                         __global const float4 *restrict nrm,
+                         __global const int *restrict faces,
+                         __global const float4 *restrict ref,
+                         __global const uchar *restrict was,
+                         const int t,
+                         __global uchar *restrict fold,
+                         __global uchar *restrict against)
+{
+    const int j = get_global_id(0);
+    if (j >= t)
+        return;
+    const int a = faces[3 * j], b = faces[3 * j + 1], c = faces[3 * j + 2];
+    const float3 xa = x[a].xyz;
+    const float3 fn = cross(x[b].xyz - xa, x[c].xyz - xa);
+    const float3 s = nrm[a].xyz + nrm[b].xyz + nrm[c].xyz;
+    const uchar ag = dot(fn, s) <= 0.0f;
+    against[j] = ag;
+    fold[j] = (dot(fn, ref[j].xyz) <= 0.0f) || (ag && !was[j]);
+}
+
+// Undo the step for every node of a folded triangle: one work-item per node,
+// a gather over the node's triangles (CSR vf_ptr / vf_idx, no atomics).  The
+// node goes back to its position and normal before the step, its velocity
+// and its move in this step to zero, and it is marked stopped (both at
+// offset + i: one slot of n per step).
+
+__kernel void revert_nodes(__global const int *restrict vf_ptr,
+                           __global const int *restrict vf_idx,
+                           __global const uchar *restrict fold,
+                           __global const float4 *restrict x_prev,
+                           __global const float4 *restrict n_prev,
+                           const int n,
+                           __global float4 *restrict x_new,
+                           __global float4 *restrict n_new,
+                           __global float4 *restrict v,
+                           __global uchar *restrict stopped,
+                           __global float *restrict disp,
+                           const int offset)
+{
+    const int i = get_global_id(0);
+    if (i >= n)
+        return;
+    const int end = vf_ptr[i + 1];
+    for (int p = vf_ptr[i]; p < end; ++p) {
+        if (fold[vf_idx[p]]) {
+            x_new[i] = x_prev[i];
+            n_new[i] = n_prev[i];
+            v[i] = (float4)(0.0f);
+            stopped[offset + i] = 1;
+            disp[offset + i] = 0.0f;
+            return;
+        }
+    }
+}

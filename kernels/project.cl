@@ -1,0 +1,50 @@
+// Re-projection of mesh nodes onto the sampled surface (paper Fig. 5), on
+// the device so that adaptation steps never leave it.
+//
+// Each node carries the local quadric fitted at its nearest input sample
+// (18 floats: centre mu, frame e1, e2, nrm, coefficients of
+// z = a u^2 + b uv + c v^2 + d u + e v + f); the node is moved
+// perpendicularly to the fit plane onto the quadric, and its unit normal is
+// the quadric's, turned to the side of its previous normal.  Fixed nodes keep
+// their place.  disp[disp_offset + i] receives node i's move in this step.
+
+__kernel void project_nodes(__global const float4 *restrict q,
+                            __global const float *restrict fit,
+                            __global const float4 *restrict x_prev,
+                            __global const float4 *restrict n_prev,
+                            __global const int *restrict fixed,
+                            const int n,
+                            __global float4 *restrict x_out,
+                            __global float4 *restrict n_out,
+                            __global float *restrict disp,
+                            const int disp_offset)
+{
+    const int i = get_global_id(0);
+    if (i >= n)
+        return;
+    const float3 xp = x_prev[i].xyz;
+    const float3 np_ = n_prev[i].xyz;
+    if (fixed[i]) {
+        x_out[i] = (float4)(xp, 0.0f);
+        n_out[i] = (float4)(np_, 0.0f);
+        disp[disp_offset + i] = 0.0f;
+        return;
+    }
+    __global const float *t = fit + 18 * (size_t)i;
+    const float3 mu = (float3)(t[0], t[1], t[2]);
+    const float3 e1 = (float3)(t[3], t[4], t[5]);
+    const float3 e2 = (float3)(t[6], t[7], t[8]);
+    const float3 nr = (float3)(t[9], t[10], t[11]);
+    const float a = t[12], b = t[13], c = t[14], d = t[15], e = t[16], f = t[17];
+    const float3 dq = q[i].xyz - mu;
+    const float u = dot(dq, e1), v = dot(dq, e2);
+    const float z = a * u * u + b * u * v + c * v * v + d * u + e * v + f;
+    const float gu = 2.0f * a * u + b * v + d, gv = b * u + 2.0f * c * v + e;
+    float3 nn = normalize(nr - gu * e1 - gv * e2);
+    if (dot(nn, np_) < 0.0f)
+        nn = -nn;
+    const float3 p = mu + u * e1 + v * e2 + z * nr;
+    x_out[i] = (float4)(p, 0.0f);
+    n_out[i] = (float4)(nn, 0.0f);
+    disp[disp_offset + i] = length(p - xp);
+}
