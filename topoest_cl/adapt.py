@@ -242,6 +242,7 @@ def _untangle(x, f, onrm, indptr, nbr, on_border, project, rounds: int = 30):
         fold = _folded(x, f, onrm)
         if not fold.any():
             break
+
     return x, onrm, int(((_face_normals(x, f) * fn0).sum(axis=1) <= 0).sum())
 
 
@@ -305,6 +306,7 @@ class _DeviceSteps:
         self.faces = dev.to_device(f.astype(np.int32))
         self.ref = dev.to_device(SpringKernel._f4(ref))
         self.fixed = dev.to_device(fixed.astype(np.int32))
+        self._fixed_host, self._n_fixed = fixed.copy(), nrm[fixed].copy()
         # node -> triangles (CSR) for the undo gather
         nodes = f.reshape(-1)
         order = np.argsort(nodes, kind="stable")
@@ -351,14 +353,23 @@ class _DeviceSteps:
                 np.int32(self.n), self.xb[b], self.nb[b], self.spring.v, self.stopb, self.dispb, np.int32(off))
         return True
 
-    def step(self, it: int, f, ref) -> None:
-        """After the spring step into ``xs``: re-project, undo folds, accept."""
+    def step(self, it: int, f, ref, host_projection=None) -> None:
+        """After the spring step into ``xs``: re-project (on the device, or by
+        ``host_projection(q) -> (points, oriented normals)``), undo folds, accept."""
         import pyopencl as cl
 
         a, b = self.cur, 1 - self.cur
         off = it * self.n
-        self.dev.run(self.proj, "project_nodes", self.items_p, self.xs, self.fit, self.xb[a], self.nb[a], self.fixed,
-                     np.int32(self.n), self.xb[b], self.nb[b], self.dispb, np.int32(off))
+        if host_projection is None:
+            self.dev.run(self.proj, "project_nodes", self.items_p, self.xs, self.fit, self.xb[a], self.nb[a], self.fixed,
+                         np.int32(self.n), self.xb[b], self.nb[b], self.dispb, np.int32(off))
+        else:
+            x_prev, q = self._get(self.xb[a]), self.spring_out()
+            xn, nn = host_projection(q)
+            xn[self._fixed_host], nn[self._fixed_host] = x_prev[self._fixed_host], self._n_fixed
+            self.dev.write(self.xb[b], SpringKernel._f4(xn))
+            self.dev.write(self.nb[b], SpringKernel._f4(nn))
+            cl.enqueue_copy(self.dev.queue, self.dispb, np.linalg.norm(xn - x_prev, axis=1).astype(np.float32), dst_offset=4 * off)
         # two undo rounds without waiting (a round with no fold changes nothing),
         # then check and read until clean
         self._check_and_undo(a, b, off, read=False)
@@ -472,8 +483,17 @@ def adapt(
     was = _folded(x, f, nrm)  # still folded after the unfolding: no step's doing
     timings = {"setup": time.perf_counter() - t0}
     kern = SpringKernel(_device.get_device(device), indptr, nbr, rest_slot, line) if use_kernel and iterations else None
-    on_device = kern is not None and hasattr(surface, "fit_rows")
-    steps = _DeviceSteps(kern.dev, kern, f, ref, fixed, x, nrm, was, int(iterations)) if on_device else None
+    # the loop runs on the device for the package's surfaces (the projection
+    # too on a point cloud); any other surface object takes the host loop
+    on_device = hasattr(surface, "fit_rows")
+    device_loop = kern is not None and (on_device or getattr(surface, "is_mesh", False))
+    steps = _DeviceSteps(kern.dev, kern, f, ref, fixed, x, nrm, was, int(iterations)) if device_loop else None
+    mesh_side = float(side[0, 0]) if getattr(surface, "is_mesh", False) else None
+
+    def host_projection(q):
+        # an input mesh: the closest point there, its normal turned once for all
+        p, n, _ = surface.project_with_normals(q + centre)
+        return p - centre, n * mesh_side
     v = np.zeros_like(x)
     disp = np.zeros(int(iterations))
     reverted = 0
@@ -486,12 +506,12 @@ def adapt(
         refresh = it % refresh_every == 0
         if steps is not None:
             kern.run(steps.xb[steps.cur], steps.nb[steps.cur], steps.xs, c, gamma, m, dt)
-            if refresh:
+            if on_device and refresh:
                 q = steps.spring_out()
                 fit = surface.fit_rows(surface.nearest(q + centre))
                 fit[:, 0:3] -= centre
                 steps.set_fits(fit)
-            steps.step(it, f, ref)
+            steps.step(it, f, ref, None if on_device else host_projection)
         else:
             if kern is not None:
                 xn = kern.step(x, nrm, c, gamma, m, dt)
