@@ -308,7 +308,7 @@ def _mesh_refined(prep: _Prepared, part, k: int, **kw) -> TopologyResult:
             break
         part = refine(prep.surface.points, part, coarse, seed=kw["seed"], device=kw["device"])
         refined += int(coarse.size)
-        res, coarse = _mesh(prep, part, k, **kw0)
+        res, coarse = _mesh(prep, part, k, refine_openings=False, **kw0)
     t_refine = time.perf_counter() - t_refine
     res.stats["patches_refined"] = refined
     res.stats["coarse_patches_left"] = int(coarse.size)
@@ -357,6 +357,7 @@ def _mesh(
     *,
     device,
     seed: int,
+    refine_openings: bool = True,
 ) -> tuple[TopologyResult, np.ndarray]:
     """Stages after the partition: subclusters, PAT, dual, fan mesh (adaptation
     is :func:`_mesh_refined`'s, once on the final mesh); also the partition
@@ -399,7 +400,17 @@ def _mesh(
     # the border with a single junction) hands its points to a neighbour; then patch
     # ids are renumbered so that patch i is mesh vertex i, polygon i, centroid i
     kept = vused[:kk]
-    coarse = _coarse_patches(part.labels, labels, kept, surface.edges)
+    # a patch without a vertex beside an opening of the data is mostly a
+    # ragged edge of open data, not a thin part: after the first round it is
+    # not refined again (bunny, K = 800: 3 more rounds, 0.45 s, for nothing;
+    # on the closed rocker arm one round does close holes first judged
+    # openings)
+    by_opening = np.zeros(kk, bool)
+    if not refine_openings and dual.opening is not None and dual.opening.any():
+        op = dual.opening
+        by_opening[pairs[:, 0][op[pairs[:, 1]]]] = True
+        by_opening[pairs[:, 1][op[pairs[:, 0]]]] = True
+    coarse = _coarse_patches(part.labels, labels, kept | by_opening, surface.edges)
     if not kept.all():
         labels = _merge_unused(labels, kept, pairs, support)
     unmeshed = int(((labels >= 0) & ~kept[np.maximum(labels, 0)]).sum())

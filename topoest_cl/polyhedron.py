@@ -33,6 +33,8 @@ class Dual:
     faces: np.ndarray
     votes: np.ndarray
     stats: dict = field(default_factory=dict)
+    #: ``(K,) bool``: patches on a border loop judged an opening of the data
+    opening: np.ndarray | None = None
 
 
 def _tangent_frames(normals: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -326,7 +328,8 @@ def build_dual(
     order = np.argsort(-votes, kind="stable")
     faces, fvotes = tri[order], votes[order]
     stats = {"proposed": int(uk.size), "agreed": int((votes >= 3).sum()), "filled": 0, "removed": 0}
-    kept_open: set[tuple[int, ...]] = set()  # holes judged openings of the data
+    kept_open: set[tuple[int, ...]] = set()  # holes left open (openings, or no fill found)
+    openings: set[tuple[int, ...]] = set()  # holes judged openings of the data
     pat_set = set(map(tuple, np.sort(pairs, axis=1).tolist()))
     for _ in range(max_rounds):
         changed = False
@@ -387,8 +390,12 @@ def build_dual(
             if len(loop) > max_hole or tuple(sorted(loop)) in kept_open:
                 continue
             tris = _fill_loop(loop, centroids, edge_set, pat_set)
-            if tris is None or _hole_is_opening(tris, np.array(loop), centroids, tree, labels, used):
+            if tris is None:
                 kept_open.add(tuple(sorted(loop)))
+                continue
+            if _hole_is_opening(tris, np.array(loop), centroids, tree, labels, used):
+                kept_open.add(tuple(sorted(loop)))
+                openings.add(tuple(sorted(loop)))
                 continue
             added.extend(tris)
             for a, b, cc in tris:
@@ -411,4 +418,8 @@ def build_dual(
         raise RuntimeError(f"could not build a polyhedral model: {exc}") from None
     used = unique1d(faces)
     stats["isolated_patches"] = int(k - used.size)
-    return Dual(faces=faces, votes=fvotes, stats=stats)
+    opening = np.zeros(k, bool)
+    for loop in _boundary_loops_list(faces):
+        if len(loop) > max_hole or tuple(sorted(loop)) in openings:
+            opening[loop] = True
+    return Dual(faces=faces, votes=fvotes, stats=stats, opening=opening)
