@@ -152,6 +152,30 @@ def test_fold_kernels_match_numpy_reference(cl_device, fan_mesh):
     assert (dk[n:][bad] == 0).all() and (dk[n:][~bad] == 1).all() and (dk[:n] == 1).all()
 
 
+def test_sliver_pass_lifts_the_smallest_angles(bunny_points):
+    """The springs leave a few slivers (a node held by the fold guard, a patch
+    with many junctions); the sliver pass moves their nodes only where the
+    smallest angle around them grows.  Measured at K = 800, seed 0: 20
+    triangles under 20 degrees and a smallest angle of 1.5 without it, 3 and
+    17.2 with it."""
+    from topoest_cl.adapt import _min_angles
+    from topoest_cl.normals import point_normals
+
+    r = estimate(bunny_points, 800, adapt_iterations=0)
+    surf = PointSurface(bunny_points, point_normals(bunny_points))
+    a = adapt(r.vertices, r.faces, surf, sliver_deg=20.0)
+    b = adapt(r.vertices, r.faces, surf, sliver_deg=0.0)
+    ma, mb = _min_angles(a.vertices, r.faces), _min_angles(b.vertices, r.faces)
+    assert a.slivers_relaxed > 0 and b.slivers_relaxed == 0
+    assert ma.min() > mb.min() + 5 and (ma < 20).sum() < (mb < 20).sum() / 3
+    moved = np.linalg.norm(a.vertices - b.vertices, axis=1) > 0
+    assert moved.sum() <= 3 * a.slivers_relaxed + 10  # local: only around the slivers (and their fold guards)
+    # the same faces, none folded
+    n0 = np.cross(*(b.vertices[r.faces[:, j]] - b.vertices[r.faces[:, 0]] for j in (1, 2)))
+    n1 = np.cross(*(a.vertices[r.faces[:, j]] - a.vertices[r.faces[:, 0]] for j in (1, 2)))
+    assert ((n0 * n1).sum(1) > 0).all()
+
+
 def test_kernel_and_reference_runs_agree(fan_mesh):
     v, f, surf = fan_mesh
     a = adapt(v, f, surf, iterations=50)

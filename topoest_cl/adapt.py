@@ -27,6 +27,9 @@ place while its triangles improve; where the border turns by more than
 Faces that the topology stage left folded against the surface are unfolded
 first (:func:`_untangle`); a step that would turn a triangle over, or
 against its nodes' surface normals, is undone for that triangle's nodes.
+After the last step a sliver pass (:func:`_relax_slivers`, ``sliver_deg``;
+0 turns it off) moves the nodes of triangles with an angle under 20 degrees
+towards their neighbours' mean where that widens their smallest angle.
 """
 
 from __future__ import annotations
@@ -51,6 +54,7 @@ class AdaptResult:
     timings: dict[str, float] = field(default_factory=dict)
     reverted: int = 0
     unfolded: int = 0
+    slivers_relaxed: int = 0
 
 
 def rest_lengths(vertices: np.ndarray, faces: np.ndarray, edges=None) -> tuple[np.ndarray, np.ndarray]:
@@ -337,6 +341,9 @@ class _DeviceSteps:
     def positions(self) -> np.ndarray:
         return self._get(self.xb[self.cur])
 
+    def normals(self) -> np.ndarray:
+        return self._get(self.nb[self.cur])
+
     def spring_out(self) -> np.ndarray:
         return self._get(self.xs)
 
@@ -405,6 +412,86 @@ class _DeviceSteps:
         return self.positions(), disp.reshape(self.iterations, self.n).max(axis=1).astype(np.float64), int(stop.sum())
 
 
+def _min_angles(x: np.ndarray, f: np.ndarray) -> np.ndarray:
+    """Smallest angle of each face ``(T,)`` in degrees."""
+    a, b, c = x[f[:, 0]], x[f[:, 1]], x[f[:, 2]]
+    la, lb, lc = (np.linalg.norm(u, axis=1) for u in (c - b, a - c, b - a))  # sides opposite a, b, c
+    # the smallest angle faces the shortest side: law of cosines there
+    lo = np.minimum(np.minimum(la, lb), lc)
+    hi = np.maximum(np.maximum(la, lb), lc)
+    mid = la + lb + lc - lo - hi
+    cos = (hi * hi + mid * mid - lo * lo) / np.maximum(2 * hi * mid, 1e-300)
+    return np.degrees(np.arccos(np.clip(cos, -1.0, 1.0)))
+
+
+def _relax_slivers(x, f, onrm, ref, indptr, nbr, on_border, project, target: float, rounds: int = 10):
+    """Nodes of triangles with an angle below ``target`` degrees (left by the
+    springs: a node stopped by the fold guard, a patch with many junctions)
+    move to the mean of their neighbours in their tangent plane and back
+    onto the surface; a move is kept only where the smallest angle around
+    the node grows and no triangle turns over.  Only the few triangles
+    around such nodes are evaluated.  Returns positions and the number of
+    nodes moved."""
+    x, onrm = x.copy(), onrm.copy()
+    moved_any = np.zeros(len(x), bool)
+    ang = _min_angles(x, f)
+    for _ in range(rounds):
+        bad = ang < target
+        if not bad.any():
+            break
+        move = np.zeros(len(x), bool)
+        move[f[bad].reshape(-1)] = True
+        move &= ~on_border
+        ids = np.flatnonzero(move)
+        if ids.size == 0:
+            break
+        loc = np.flatnonzero(move[f].any(axis=1))  # triangles around the moving nodes
+        fl = f[loc]
+        # neighbour means of the moving nodes only
+        cnt = np.diff(indptr)[ids]
+        starts = indptr[ids]
+        slot = np.repeat(starts - np.r_[0, np.cumsum(cnt)[:-1]], cnt) + np.arange(cnt.sum())
+        owner = np.repeat(np.arange(ids.size), cnt)
+        mean = np.stack([np.bincount(owner, weights=x[nbr[slot], d], minlength=ids.size) for d in range(3)], 1) / cnt[:, None]
+        dx = mean - x[ids]
+        dx -= (dx * onrm[ids]).sum(axis=1, keepdims=True) * onrm[ids]
+        p, n = project(x[ids] + dx, True)
+        n = n * np.where((n * onrm[ids]).sum(axis=1) < 0, -1.0, 1.0)[:, None]
+
+        def local_angles(xx, nn):
+            a = _min_angles(xx, fl)
+            fn = _face_normals(xx, fl)
+            a[((fn * ref[loc]).sum(axis=1) <= 0) | _against(fn, fl, nn)] = -1.0
+            return a
+
+        def worst(a):
+            w = np.full(len(x), 180.0)
+            np.minimum.at(w, fl.reshape(-1), np.repeat(a, 3))
+            return w[ids]
+
+        w0 = worst(ang[loc])
+        keep = np.ones(ids.size, bool)
+        # moves that help alone can hurt together: drop the nodes that lose
+        for _ in range(5):
+            xk, ok = x.copy(), onrm.copy()
+            xk[ids[keep]], ok[ids[keep]] = p[keep], n[keep]
+            ak = local_angles(xk, ok)
+            lose = keep & (worst(ak) <= w0)
+            if not lose.any():
+                break
+            keep &= ~lose
+            if not keep.any():
+                break
+        else:
+            keep[:] = False
+        if not keep.any():
+            break
+        x, onrm = xk, ok
+        ang[loc] = np.maximum(ak, 0.0)
+        moved_any[ids[keep]] = True
+    return x, int(moved_any.sum())
+
+
 def adapt(
     vertices: np.ndarray,
     faces: np.ndarray,
@@ -418,6 +505,7 @@ def adapt(
     device: "_device.Device | str | None" = None,
     use_kernel: bool = True,
     refresh_every: int = 10,
+    sliver_deg: float = 20.0,
 ) -> AdaptResult:
     """Adapt a triangle mesh (vertices ``(V, 3)``, faces ``(T, 3)``) on
     ``surface`` (a :mod:`surface` object: ``project_with_normals``) for
@@ -544,6 +632,16 @@ def adapt(
         x, disp, reverted = steps.finish()
     pb.close()
     timings["iterations"] = time.perf_counter() - t0
+    if iterations and sliver_deg > 0:
+        t0 = time.perf_counter()
+        if steps is not None:
+            nrm = steps.normals()
+        x, slivers = _relax_slivers(x, f, nrm, ref, indptr, nbr, on_border, project_once, sliver_deg)
+        timings["slivers"] = time.perf_counter() - t0
+    else:
+        slivers = 0
     out = x + centre
     out[fixed] = x0[fixed]  # exactly, not up to the centring round-off
-    return AdaptResult(vertices=out, max_displacement=disp, timings=timings, reverted=reverted, unfolded=unfolded)
+    return AdaptResult(
+        vertices=out, max_displacement=disp, timings=timings, reverted=reverted, unfolded=unfolded, slivers_relaxed=slivers
+    )

@@ -327,6 +327,7 @@ def _mesh_refined(prep: _Prepared, part, k: int, **kw) -> TopologyResult:
         res.max_displacement = ad.max_displacement
         res.stats["adapt_reverted_nodes"] = ad.reverted
         res.stats["adapt_unfolded_faces"] = ad.unfolded
+        res.stats["adapt_sliver_nodes"] = ad.slivers_relaxed
         res.angle_histograms["after"] = angle_histogram(ad.vertices, res.faces)
     res.timings["total"] = sum(v for key, v in res.timings.items() if key != "total")
     return res
@@ -442,6 +443,7 @@ def _mesh(
         "holes_filled": int(dual.stats.get("filled", 0)),
         "adapt_reverted_nodes": 0,
         "adapt_unfolded_faces": 0,
+        "adapt_sliver_nodes": 0,
     }
     timings["total"] = sum(v for key, v in timings.items())
     centroids_out = cproj[kept]

@@ -157,7 +157,9 @@ class PointSurface(Surface):
 
     def nearest(self, queries: np.ndarray) -> np.ndarray:
         """Index ``(Q,)`` of the input point nearest each query ``(Q, 3)``."""
-        return self.tree.query(np.asarray(queries, np.float64), workers=-1)[1]
+        q = np.asarray(queries, np.float64)
+        # threads cost more than they save on a few thousand queries
+        return self.tree.query(q, workers=-1 if len(q) > 20000 else 1)[1]
 
     def fit_rows(self, idx: np.ndarray) -> np.ndarray:
         """Quadric fits ``(Q, 18)`` at input points ``idx``: centre, e1, e2,
