@@ -232,8 +232,8 @@ def test_bunny_k800_quality_improves_and_error_stays(bunny_points):
     # 93.1 % while a 13-patch hole in the bunny's base was filled; 92.0 %
     # since it is kept open as the data's border (issue target: 95 %)
     assert after["angles_45_75"] >= 0.915 and after["angles_45_75"] > before["angles_45_75"] + 0.1
-    # issue target 0.97: 0.973 while that hole was filled, 0.969 now
-    assert after["mean_q"] >= 0.965
+    # issue target 0.97: 0.969 with that hole open, 0.9704 with the sliver pass
+    assert after["mean_q"] >= 0.97
     assert after["min_angle"] > before["min_angle"]
     h = r.angle_histograms
     assert h["before"].sum() == h["after"].sum() == 3 * len(r.faces)
