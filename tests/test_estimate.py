@@ -297,6 +297,12 @@ def test_thin_parts_narrower_than_a_patch_are_refined_not_dropped():
     # the tips of the ears (highest points) are on the mesh
     top = pts[:, 1] > np.quantile(pts[:, 1], 0.99)
     assert d[top].max() < 0.035  # chord error of a coarse mesh; they were 19 % away before
+    # and adaptation keeps them: unfolding without a bound on the moves pulled
+    # an ear into the body at K = 104 (16.8 % of the diagonal away; 7.7 % now)
+    for kk in (100, 104):
+        a = estimate(pts, kk)
+        da = np.abs(point_to_mesh(pts, a.vertices, a.faces)) / np.linalg.norm(np.ptp(pts, axis=0))
+        assert da.max() < 0.09, (kk, da.max())
 
 
 def test_refine_splits_exactly_the_named_patches(bunny_points):

@@ -204,7 +204,8 @@ def _untangle(x, f, onrm, indptr, nbr, on_border, project, rounds: int = 30):
     """Unfold faces that the topology stage left against the surface: nodes
     of folded faces (not on the border) move to the mean of their neighbours
     in their tangent plane and back onto the surface (after a third of the
-    ``rounds``, their neighbours too), until no face is folded; a move that would shrink an
+    ``rounds``, their neighbours too; none further than half its mean edge
+    from where it started), until no face is folded; a move that would shrink an
     unfolded face below 1 % of its area is not made (repeated means can
     pull a whole region into one point).  Returns positions, oriented normals and the
     number of faces turned over (unfolded)."""
@@ -215,6 +216,10 @@ def _untangle(x, f, onrm, indptr, nbr, on_border, project, rounds: int = 30):
     a0 = np.linalg.norm(fn0, axis=1)
     deg = np.diff(indptr)
     own = np.repeat(np.arange(len(x)), deg)
+    # no node travels more than half its mean edge: repeated means would
+    # otherwise pull a thin part (an ear at K = 100) down into the body
+    x_start = x.copy()
+    cap = 0.5 * np.bincount(own, weights=np.linalg.norm(x[nbr] - x[own], axis=1), minlength=len(x)) / np.maximum(deg, 1)
     grow = np.zeros(len(x), bool)
     for r in range(rounds):
         move = np.zeros(len(x), bool)
@@ -233,6 +238,10 @@ def _untangle(x, f, onrm, indptr, nbr, on_border, project, rounds: int = 30):
         mean /= np.maximum(deg, 1)[:, None]
         dx = mean[move] - x[move]
         dx -= (dx * onrm[move]).sum(axis=1, keepdims=True) * onrm[move]
+        off = x[move] + dx - x_start[move]
+        lo = np.linalg.norm(off, axis=1)
+        over = lo > cap[move]
+        dx[over] = (x_start[move][over] + off[over] * (cap[move][over] / lo[over])[:, None]) - x[move][over]
         p, n = project(x[move] + dx, True)
         xn, on = x.copy(), onrm.copy()
         xn[move] = p
