@@ -231,7 +231,7 @@ def main() -> None:
                 rows.append(row)
                 print(f"{name} T~{T} {mname}: {t:.3f} s, T={row['T']}, manifold={row['manifold']}, genus={row['genus']}, loops={row['loops']}", flush=True)
                 if T == targets[len(targets) // 2]:
-                    shots.append((f"{name}: {mname}", v, f))
+                    shots.append((f"{name}: {mname} (T = {len(f)})", v, f))
     head = "| input | T target | method | seconds | x ours | T | non-manifold e/v | genus | loops | comp. | angles 45-75 | min angle | mean Q | val. 6 | mean dist % | max dist % | Hausdorff % |"
     lines = ["# Peers on this machine", "", f"Method call only, best of {repeat}; distances in % of the bounding-box diagonal.", "", head, "|" + "---|" * 17]
     for r in rows:
@@ -258,7 +258,7 @@ def _panel(shots, path: Path) -> None:
     from topoest_cl._raster import rasterize
     from topoest_cl.viz import _edges, camera
 
-    tiles = []
+    tiles, titles = [], []
     for title, v, f in shots:
         if len(f) == 0:
             continue
@@ -266,15 +266,32 @@ def _panel(shots, path: Path) -> None:
         items = [{"kind": "mesh", "vertices": v, "colors": np.tile([0.78, 0.74, 0.66], (len(v), 1)), "triangles": f},
                  {"kind": "lines", "vertices": v, "colors": np.tile([0.15, 0.15, 0.2], (len(_edges(f)), 1)), "lines": _edges(f)}]
         tiles.append(rasterize(items, centre, eye, up, 320, 240))
+        titles.append(title)
     if not tiles:
         return
     cols = 5
     rows_ = -(-len(tiles) // cols)
-    canvas = np.full((rows_ * 240, cols * 320, 3), 255, np.uint8)
-    for i, t in enumerate(tiles):
-        r, c = divmod(i, cols)
-        canvas[r * 240 : (r + 1) * 240, c * 320 : (c + 1) * 320] = t
-    o3d.io.write_image(str(path), o3d.geometry.Image(canvas))
+    try:
+        import matplotlib
+
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+    except ImportError:  # no captions without matplotlib: the bare grid
+        canvas = np.full((rows_ * 240, cols * 320, 3), 255, np.uint8)
+        for i, t in enumerate(tiles):
+            r, c = divmod(i, cols)
+            canvas[r * 240 : (r + 1) * 240, c * 320 : (c + 1) * 320] = t
+        o3d.io.write_image(str(path), o3d.geometry.Image(canvas))
+        return
+    fig, axes = plt.subplots(rows_, cols, figsize=(cols * 3.2, rows_ * 2.7), squeeze=False)
+    for ax in axes.ravel():
+        ax.axis("off")
+    for ax, t, title in zip(axes.ravel(), tiles, titles):
+        ax.imshow(t)
+        ax.set_title(title, fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
 
 
 if __name__ == "__main__":

@@ -205,7 +205,8 @@ def _untangle(x, f, onrm, indptr, nbr, on_border, project, rounds: int = 30):
     of folded faces (not on the border) move to the mean of their neighbours
     in their tangent plane and back onto the surface (after a third of the
     ``rounds``, their neighbours too; none further than half its mean edge
-    from where it started), until no face is folded; a move that would shrink an
+    from where it started), until no face is folded (or six rounds bring
+    no gain: the best state is kept); a move that would shrink an
     unfolded face below 1 % of its area is not made (repeated means can
     pull a whole region into one point).  Returns positions, oriented normals and the
     number of faces turned over (unfolded)."""
@@ -221,9 +222,12 @@ def _untangle(x, f, onrm, indptr, nbr, on_border, project, rounds: int = 30):
     x_start = x.copy()
     cap = 0.5 * np.bincount(own, weights=np.linalg.norm(x[nbr] - x[own], axis=1), minlength=len(x)) / np.maximum(deg, 1)
     grow = np.zeros(len(x), bool)
+    best, since = (int(fold.sum()), x, onrm), 0  # the state with the fewest folds
     for r in range(rounds):
         move = np.zeros(len(x), bool)
         move[f[fold].reshape(-1)] = True
+        if r == rounds // 3:
+            since = 0  # the rings get their own rounds
         if r >= rounds // 3:  # stubborn folds: take the neighbours along
             grow |= move
             nb = np.zeros(len(x), bool)
@@ -253,9 +257,14 @@ def _untangle(x, f, onrm, indptr, nbr, on_border, project, rounds: int = 30):
             xn[back], on[back] = x[back], onrm[back]
         x, onrm = xn, on
         fold = _folded(x, f, onrm)
-        if not fold.any():
+        left = int(fold.sum())
+        if left < best[0]:
+            best, since = (left, x, onrm), 0
+        else:
+            since += 1
+        if left == 0 or since >= 6:  # measured: no gain after 6 rounds without one
             break
-
+    _, x, onrm = best
     return x, onrm, int(((_face_normals(x, f) * fn0).sum(axis=1) <= 0).sum())
 
 

@@ -407,7 +407,8 @@ def _mesh(
     # on the closed rocker arm one round does close holes first judged
     # openings)
     by_opening = np.zeros(kk, bool)
-    if not refine_openings and dual.opening is not None and dual.opening.any():
+    # (an input mesh's border is exact: never refined there)
+    if (not refine_openings or surface.is_mesh) and dual.opening is not None and dual.opening.any():
         op = dual.opening
         by_opening[pairs[:, 0][op[pairs[:, 1]]]] = True
         by_opening[pairs[:, 1][op[pairs[:, 0]]]] = True
