@@ -200,6 +200,17 @@ def _folded(x: np.ndarray, f: np.ndarray, onrm: np.ndarray) -> np.ndarray:
     return _against(_face_normals(x, f), f, onrm)
 
 
+def _tangent_step(x: np.ndarray, onrm: np.ndarray, ids: np.ndarray, indptr: np.ndarray, nbr: np.ndarray) -> np.ndarray:
+    """Moves ``(len(ids), 3)`` of nodes ``ids`` to the mean of their mesh
+    neighbours (CSR ``indptr``, ``nbr``), within their tangent planes."""
+    cnt = np.diff(indptr)[ids]
+    slot = np.repeat(indptr[ids] - np.r_[0, np.cumsum(cnt)[:-1]], cnt) + np.arange(cnt.sum())
+    owner = np.repeat(np.arange(ids.size), cnt)
+    mean = np.stack([np.bincount(owner, weights=x[nbr[slot], d], minlength=ids.size) for d in range(3)], 1)
+    dx = mean / np.maximum(cnt, 1)[:, None] - x[ids]
+    return dx - (dx * onrm[ids]).sum(axis=1, keepdims=True) * onrm[ids]
+
+
 def _untangle(x, f, onrm, indptr, nbr, on_border, project, rounds: int = 30):
     """Unfold faces that the topology stage left against the surface: nodes
     of folded faces (not on the border) move to the mean of their neighbours
@@ -236,17 +247,12 @@ def _untangle(x, f, onrm, indptr, nbr, on_border, project, rounds: int = 30):
         move &= ~on_border
         if not move.any():
             break
-        mean = np.zeros_like(x)
-        for d in range(3):
-            mean[:, d] = np.bincount(own, weights=x[nbr, d], minlength=len(x))
-        mean /= np.maximum(deg, 1)[:, None]
-        dx = mean[move] - x[move]
-        dx -= (dx * onrm[move]).sum(axis=1, keepdims=True) * onrm[move]
+        dx = _tangent_step(x, onrm, np.flatnonzero(move), indptr, nbr)
         off = x[move] + dx - x_start[move]
         lo = np.linalg.norm(off, axis=1)
         over = lo > cap[move]
         dx[over] = (x_start[move][over] + off[over] * (cap[move][over] / lo[over])[:, None]) - x[move][over]
-        p, n = project(x[move] + dx, True)
+        p, n = project(x[move] + dx)
         xn, on = x.copy(), onrm.copy()
         xn[move] = p
         on[move] = n * np.where((n * onrm[move]).sum(axis=1) < 0, -1.0, 1.0)[:, None]
@@ -274,9 +280,7 @@ def _undo_folds(x, nrm, xn, nn, f, ref, was):
     stopped ``(V,) bool``."""
     stopped = np.zeros(len(x), bool)
     for _ in range(8):  # undoing a node can fold a neighbouring face: repeat
-        fn = _face_normals(xn, f)
-        against = _against(fn, f, nn)
-        fold = ((fn * ref).sum(axis=1) <= 0) | (against & ~was)
+        fold, against = fold_check_reference(xn, nn, f, ref, was)
         if not fold.any():
             return xn, nn, against, stopped
         bad = unique1d(f[fold])
@@ -465,15 +469,7 @@ def _relax_slivers(x, f, onrm, ref, indptr, nbr, on_border, project, target: flo
             break
         loc = np.flatnonzero(move[f].any(axis=1))  # triangles around the moving nodes
         fl = f[loc]
-        # neighbour means of the moving nodes only
-        cnt = np.diff(indptr)[ids]
-        starts = indptr[ids]
-        slot = np.repeat(starts - np.r_[0, np.cumsum(cnt)[:-1]], cnt) + np.arange(cnt.sum())
-        owner = np.repeat(np.arange(ids.size), cnt)
-        mean = np.stack([np.bincount(owner, weights=x[nbr[slot], d], minlength=ids.size) for d in range(3)], 1) / cnt[:, None]
-        dx = mean - x[ids]
-        dx -= (dx * onrm[ids]).sum(axis=1, keepdims=True) * onrm[ids]
-        p, n = project(x[ids] + dx, True)
+        p, n = project(x[ids] + _tangent_step(x, onrm, ids, indptr, nbr))
         n = n * np.where((n * onrm[ids]).sum(axis=1) < 0, -1.0, 1.0)[:, None]
 
         def local_angles(xx, nn):
@@ -577,7 +573,7 @@ def adapt(
             vn = acc
         side = np.where((vn * nrm).sum(axis=1) < 0, -1.0, 1.0)[:, None]
     onrm = nrm * side
-    def project_once(q, refresh):
+    def project_once(q):
         p, n, _ = surface.project_with_normals(q + centre)
         return p - centre, n
 
