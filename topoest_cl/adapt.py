@@ -469,8 +469,7 @@ def _relax_slivers(x, f, onrm, ref, indptr, nbr, on_border, project, target: flo
             break
         loc = np.flatnonzero(move[f].any(axis=1))  # triangles around the moving nodes
         fl = f[loc]
-        p, n = project(x[ids] + _tangent_step(x, onrm, ids, indptr, nbr))
-        n = n * np.where((n * onrm[ids]).sum(axis=1) < 0, -1.0, 1.0)[:, None]
+        step = _tangent_step(x, onrm, ids, indptr, nbr)
 
         def local_angles(xx, nn):
             a = _min_angles(xx, fl)
@@ -484,20 +483,26 @@ def _relax_slivers(x, f, onrm, ref, indptr, nbr, on_border, project, target: flo
             return w[ids]
 
         w0 = worst(ang[loc])
-        keep = np.ones(ids.size, bool)
-        # moves that help alone can hurt together: drop the nodes that lose
-        for _ in range(5):
-            xk, ok = x.copy(), onrm.copy()
-            xk[ids[keep]], ok[ids[keep]] = p[keep], n[keep]
-            ak = local_angles(xk, ok)
-            lose = keep & (worst(ak) <= w0)
-            if not lose.any():
+        # the full step to the mean, else a half or a quarter of it
+        for alpha in (1.0, 0.5, 0.25):
+            p, n = project(x[ids] + alpha * step)
+            n = n * np.where((n * onrm[ids]).sum(axis=1) < 0, -1.0, 1.0)[:, None]
+            keep = np.ones(ids.size, bool)
+            # moves that help alone can hurt together: drop the nodes that lose
+            for _ in range(5):
+                xk, ok = x.copy(), onrm.copy()
+                xk[ids[keep]], ok[ids[keep]] = p[keep], n[keep]
+                ak = local_angles(xk, ok)
+                lose = keep & (worst(ak) <= w0)
+                if not lose.any():
+                    break
+                keep &= ~lose
+                if not keep.any():
+                    break
+            else:
+                keep[:] = False
+            if keep.any():
                 break
-            keep &= ~lose
-            if not keep.any():
-                break
-        else:
-            keep[:] = False
         if not keep.any():
             break
         x, onrm = xk, ok
