@@ -158,14 +158,14 @@ def test_sliver_pass_lifts_the_smallest_angles(bunny_points):
     smallest angle around them grows.  Measured at K = 800, seed 0: 20
     triangles under 20 degrees and a smallest angle of 1.5 without it, 3 and
     17.2 with it."""
-    from topoest_cl.adapt import _min_angles
+    from topoest_cl.report import triangle_angles
     from topoest_cl.normals import point_normals
 
     r = estimate(bunny_points, 800, adapt_iterations=0)
     surf = PointSurface(bunny_points, point_normals(bunny_points))
     a = adapt(r.vertices, r.faces, surf, sliver_deg=20.0)
     b = adapt(r.vertices, r.faces, surf, sliver_deg=0.0)
-    ma, mb = _min_angles(a.vertices, r.faces), _min_angles(b.vertices, r.faces)
+    ma, mb = triangle_angles(a.vertices, r.faces).min(1), triangle_angles(b.vertices, r.faces).min(1)
     assert a.slivers_relaxed > 0 and b.slivers_relaxed == 0
     assert ma.min() > mb.min() + 5 and (ma < 20).sum() < (mb < 20).sum() / 3
     moved = np.linalg.norm(a.vertices - b.vertices, axis=1) > 0

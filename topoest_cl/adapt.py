@@ -41,6 +41,7 @@ import numpy as np
 
 from . import device as _device
 from . import progress
+from .report import triangle_angles
 from .topology import edges_of, unique1d
 
 
@@ -434,18 +435,6 @@ class _DeviceSteps:
         return self.positions(), disp.reshape(self.iterations, self.n).max(axis=1).astype(np.float64), int(stop.sum())
 
 
-def _min_angles(x: np.ndarray, f: np.ndarray) -> np.ndarray:
-    """Smallest angle of each face ``(T,)`` in degrees."""
-    a, b, c = x[f[:, 0]], x[f[:, 1]], x[f[:, 2]]
-    la, lb, lc = (np.linalg.norm(u, axis=1) for u in (c - b, a - c, b - a))  # sides opposite a, b, c
-    # the smallest angle faces the shortest side: law of cosines there
-    lo = np.minimum(np.minimum(la, lb), lc)
-    hi = np.maximum(np.maximum(la, lb), lc)
-    mid = la + lb + lc - lo - hi
-    cos = (hi * hi + mid * mid - lo * lo) / np.maximum(2 * hi * mid, 1e-300)
-    return np.degrees(np.arccos(np.clip(cos, -1.0, 1.0)))
-
-
 def _relax_slivers(x, f, onrm, ref, indptr, nbr, on_border, project, target: float, rounds: int = 10):
     """Nodes of triangles with an angle below ``target`` degrees (left by the
     springs: a node stopped by the fold guard, a patch with many junctions)
@@ -456,7 +445,7 @@ def _relax_slivers(x, f, onrm, ref, indptr, nbr, on_border, project, target: flo
     nodes moved."""
     x, onrm = x.copy(), onrm.copy()
     moved_any = np.zeros(len(x), bool)
-    ang = _min_angles(x, f)
+    ang = triangle_angles(x, f).min(axis=1)
     for _ in range(rounds):
         bad = ang < target
         if not bad.any():
@@ -472,7 +461,7 @@ def _relax_slivers(x, f, onrm, ref, indptr, nbr, on_border, project, target: flo
         step = _tangent_step(x, onrm, ids, indptr, nbr)
 
         def local_angles(xx, nn):
-            a = _min_angles(xx, fl)
+            a = triangle_angles(xx, fl).min(axis=1)
             fn = _face_normals(xx, fl)
             a[((fn * ref[loc]).sum(axis=1) <= 0) | _against(fn, fl, nn)] = -1.0
             return a
