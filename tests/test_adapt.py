@@ -155,9 +155,9 @@ def test_fold_kernels_match_numpy_reference(cl_device, fan_mesh):
 def test_sliver_pass_lifts_the_smallest_angles(bunny_points):
     """The springs leave a few slivers (a node held by the fold guard, a patch
     with many junctions); the sliver pass moves their nodes only where the
-    smallest angle around them grows.  Measured at K = 800, seed 0: 20
-    triangles under 20 degrees and a smallest angle of 1.5 without it, 3 and
-    17.2 with it."""
+    smallest angle around them grows.  Measured at K = 800, seed 0: 2
+    triangles under 20 degrees and a smallest angle of 0.4 without it, 1 and
+    18.6 with it (before hole fills avoided folds: 20 and 1.5, 3 and 17.2)."""
     from topoest_cl.report import triangle_angles
     from topoest_cl.normals import point_normals
 
@@ -167,7 +167,7 @@ def test_sliver_pass_lifts_the_smallest_angles(bunny_points):
     b = adapt(r.vertices, r.faces, surf, sliver_deg=0.0)
     ma, mb = triangle_angles(a.vertices, r.faces).min(1), triangle_angles(b.vertices, r.faces).min(1)
     assert a.slivers_relaxed > 0 and b.slivers_relaxed == 0
-    assert ma.min() > mb.min() + 5 and (ma < 20).sum() < (mb < 20).sum() / 3
+    assert ma.min() > mb.min() + 5 and (ma < 20).sum() <= max(1, (mb < 20).sum() // 3)
     moved = np.linalg.norm(a.vertices - b.vertices, axis=1) > 0
     assert moved.sum() <= 3 * a.slivers_relaxed + 10  # local: only around the slivers (and their fold guards)
     # the same faces, none folded
@@ -258,10 +258,10 @@ def test_no_face_points_against_the_surface(name, k, mode):
     mesh's normal at its centroid and at its three corners.  The fan mesh
     had up to 19 fully inverted faces on the bunny mesh and 15 on the rocker
     arm points; they are unfolded before the springs run, each node moving
-    at most half an edge (so that thin parts keep their shape).  Measured at
-    seed 0: 0-1 faces left, but 7 of 4,800 on the rocker arm points at
-    K = 800 (19 without the unfolding), so the issue's "none" is not met yet
-    and the bound is 1 in 600."""
+    at most half an edge (so that thin parts keep their shape), and hole
+    fills take ears that do not fold first.  Measured at seeds 0-2 on these
+    inputs: at most 1 face (the rocker arm points at K = 800 had 7, 14 and
+    22 before the fold-free fills)."""
     from topoest_cl.normals import mesh_normals
     from topoest_cl.surface import MeshSurface
 
@@ -274,7 +274,7 @@ def test_no_face_points_against_the_surface(name, k, mode):
     d = np.stack([(n * truth.project_with_normals(p)[1]).sum(axis=1) for p in probes])
     if (d[0] < 0).sum() > len(t) / 2:  # an open surface may come out the other way round
         d = -d
-    assert (d < 0).all(axis=0).sum() <= len(t) / 600
+    assert (d < 0).all(axis=0).sum() <= 1
     # at centroids only: a coarse face across a sharp crease or a thin rim may
     # read the far side (measured: up to 7 of 1,200 on the rocker arm at K = 200)
     assert (d[0] < 0).mean() < 0.01

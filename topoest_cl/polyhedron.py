@@ -172,37 +172,98 @@ def _boundary_loops_list(faces: np.ndarray) -> list[list[int]]:
     return loops
 
 
+#: Smallest angle between two triangles' half-planes across their shared
+#: edge (180 degrees: flat) below which they fold onto each other; 60
+#: degrees leaves room for sharp features (fandisk's are about 90).
+FOLD_DEG = 60.0
+
+
+def _folded(a: np.ndarray, b: np.ndarray, c: np.ndarray, d: np.ndarray) -> np.ndarray:
+    """``(m,) bool``: triangles (a, b, c) and (b, a, d), points ``(m, 3)``,
+    fold onto each other: their half-planes across edge ab are closer than
+    :data:`FOLD_DEG`."""
+    u = b - a
+    u = u / np.maximum(np.linalg.norm(u, axis=-1, keepdims=True), 1e-300)
+    wc = (c - a) - np.einsum("ij,ij->i", c - a, u)[:, None] * u
+    wd = (d - a) - np.einsum("ij,ij->i", d - a, u)[:, None] * u
+    den = np.maximum(np.linalg.norm(wc, axis=-1) * np.linalg.norm(wd, axis=-1), 1e-300)
+    return np.einsum("ij,ij->i", wc, wd) / den > np.cos(np.radians(FOLD_DEG))
+
+
 def _fill_loop(
-    loop: list[int], centroids: np.ndarray, edge_set: set[tuple[int, int]], pat: set[tuple[int, int]] = frozenset()
+    loop: list[int],
+    centroids: np.ndarray,
+    edge_set: set[tuple[int, int]],
+    pat: set[tuple[int, int]] = frozenset(),
+    apex: dict[tuple[int, int], int] | None = None,
 ) -> list[tuple[int, int, int]] | None:
-    """Ear-clip a hole loop, never reusing an existing edge: diagonals between
-    adjacent patches (``pat``: the data joins them, so the triangle lies on
-    the surface) first, then the shortest."""
+    """Ear-clip a hole loop, never reusing an existing edge.
+
+    Without ``apex`` this is the probe fill that :func:`_hole_is_opening`
+    judges: ears between adjacent patches (``pat``: the data joins them, so
+    the triangle lies on the surface) shortest first, the others in loop
+    order, so that a fill over data already meshed (a disk's rim) reaches
+    into it.  With ``apex`` (loop edge -> third vertex of the triangle on it)
+    it is the fill that goes into the mesh: ears that do not fold over the
+    triangle across one of their edges come first (a fold there turns the
+    rest of the fill, and the mesh beyond it, inside out), then diagonals
+    between adjacent patches, then the shortest."""
     L = list(loop)
     tris = []
     new_edges: set[tuple[int, int]] = set()
+    probe = apex is None
+    apex = dict(apex or {})
+    folds: dict[tuple[int, ...], bool] = {}
+
+    def key2(x: int, y: int) -> tuple[int, int]:
+        return (x, y) if x < y else (y, x)
+
     while len(L) > 3:
-        best, best_len = -1, np.inf
-        for t in range(len(L)):
-            a, b = L[t - 1], L[(t + 1) % len(L)]
-            key = (min(a, b), max(a, b))
+        n = len(L)
+        cands = [(L[t - 1], L[t], L[(t + 1) % n]) for t in range(n)]
+        fkeys = [(a, v, b, apex.get(key2(a, v), -1), apex.get(key2(v, b), -1)) for a, v, b in cands]
+        todo = [] if probe else [f for f in fkeys if f not in folds]
+        if todo:
+            F = np.asarray(todo, np.int64)
+            bad = np.zeros(len(todo), bool)
+            # edge a-v against its triangle's apex, then edge v-b
+            for e0, e1, far, opp in ((0, 1, 2, 3), (1, 2, 0, 4)):
+                has = F[:, opp] >= 0
+                if has.any():
+                    P = centroids[F[has]]
+                    bad[has] |= _folded(P[:, e0], P[:, e1], P[:, far], P[:, opp])
+            folds.update(zip(todo, bad.tolist()))
+        best, best_cost = -1, (True, True, np.inf)
+        for t, (a, v, b) in enumerate(cands):
+            key = key2(a, b)
             if key in edge_set or key in new_edges or a == b:
                 continue
-            ln = float(np.linalg.norm(centroids[a] - centroids[b])) + (0.0 if key in pat else 1e30)
-            if ln < best_len:
-                best, best_len = t, ln
+            adjacent = key in pat
+            if probe:
+                cost = (False, not adjacent, float(np.linalg.norm(centroids[a] - centroids[b])) if adjacent else 0.0)
+            else:
+                cost = (folds[fkeys[t]], not adjacent, float(np.linalg.norm(centroids[a] - centroids[b])))
+            if best < 0 or cost < best_cost:
+                best, best_cost = t, cost
         if best < 0:
             return None
-        a, v, b = L[best - 1], L[best], L[(best + 1) % len(L)]
+        a, v, b = cands[best]
         tris.append((a, v, b))
-        new_edges.add((min(a, b), max(a, b)))
+        new_edges.add(key2(a, b))
+        if not probe:
+            apex[key2(a, b)] = v
         L.pop(best)
     tris.append((L[0], L[1], L[2]))
     return tris
 
 
 def _hole_is_opening(
-    tris: list[tuple[int, int, int]], loop: np.ndarray, centroids: np.ndarray, tree, labels: np.ndarray, used: np.ndarray
+    tris: list[tuple[int, int, int]],
+    loop: np.ndarray,
+    centroids: np.ndarray,
+    tree,
+    labels: np.ndarray,
+    used: np.ndarray,
 ) -> bool:
     """Is a hole of the dual an opening of the data (to keep), judged by the
     triangles that would fill it?  Their centroids are probed in their own
@@ -381,8 +442,11 @@ def build_dual(
             continue
         # 4. holes of the dual where the data goes on: fill them
         loops = _boundary_loops_list(faces)
-        e, c, _ = edges_of(faces)
+        e, c, fe = edges_of(faces)
         edge_set = {tuple(x) for x in e.tolist()}
+        # third vertex of the one triangle on each border edge
+        fb, tb = np.nonzero(c[fe] == 1)
+        apex = dict(zip(map(tuple, e[fe[fb, tb]].tolist()), faces[fb, (tb + 2) % 3].tolist()))
         added = []
         used = np.zeros(k, bool)
         used[faces.reshape(-1)] = True
@@ -393,10 +457,17 @@ def build_dual(
             if tris is None:
                 kept_open.add(tuple(sorted(loop)))
                 continue
-            if _hole_is_opening(tris, np.array(loop), centroids, tree, labels, used):
+            lp = np.array(loop)
+            if _hole_is_opening(tris, lp, centroids, tree, labels, used):
                 kept_open.add(tuple(sorted(loop)))
                 openings.add(tuple(sorted(loop)))
                 continue
+            # the hole is to be filled: by ears that do not fold, where that
+            # fill also lies on the data (measured on the rocker arm points,
+            # K = 800: 7-22 faces against the surface after adaptation -> 0)
+            fill = _fill_loop(loop, centroids, edge_set, pat_set, apex)
+            if fill is not None and not _hole_is_opening(fill, lp, centroids, tree, labels, used):
+                tris = fill
             added.extend(tris)
             for a, b, cc in tris:
                 edge_set.update({(min(a, b), max(a, b)), (min(b, cc), max(b, cc)), (min(a, cc), max(a, cc))})
