@@ -269,15 +269,24 @@ def test_every_data_file_at_every_resolution(name, mode, k):
     assert_cts(estimate((v, f) if mode == "mesh" else v, k), genus=genus, loops=loops)
 
 
-@pytest.mark.parametrize("seed", [1, 2])
-def test_rocker_arm_points_closed_at_ten_points_per_patch(seed):
+@pytest.mark.parametrize("k, seed", [(800, 1), (800, 2), (1000, 0)])
+def test_rocker_arm_points_closed_at_ten_points_per_patch(k, seed):
     """At K = 800 (12 points per patch, anisotropic sampling, sharp rims) the
     repairs of the dual used to leave holes of 8-125 edges, judged openings
     of the data; they are filled now (their fill lies on the loop's own
-    points) and proposals removed by the repairs are put back."""
+    points) and proposals removed by the repairs are put back.  At K = 1000,
+    seed 0 (Table II's row) the top over the ring was hinged onto the rest by
+    one folded face, inside out, with a 123-edge slit around it; the hinge is
+    cut and the cap joined again by a strip."""
+    from topoest_cl.metrics import point_to_mesh
+
     v, _ = io.read_mesh(data_file("rocker-arm.obj"))
-    r = estimate(v, 800, seed=seed, adapt_iterations=0)
+    r = estimate(v, k, seed=seed, adapt_iterations=0)
     assert_cts(r, genus=1, loops=0)
+    d = np.abs(point_to_mesh(v, r.vertices, r.faces)) / np.linalg.norm(np.ptp(v, axis=0))
+    assert d.max() < 0.02  # 4.1 % with the slit open; 0.8-1.1 % measured
+    if (k, seed) == (1000, 0):
+        assert r.stats["hinges_cut"] >= 1 and r.stats["rejoin_faces"] > 0
 
 
 def test_thin_parts_narrower_than_a_patch_are_refined_not_dropped():

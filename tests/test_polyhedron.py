@@ -54,3 +54,41 @@ def test_fill_into_the_mesh_never_folds(start):
     assert np.isclose(probe.sum(), 3.0)  # a triangulation of the loop all the same
     if start in (0, 2, 3, 5):
         assert (probe < 0).any()
+
+
+def test_a_weak_face_folded_onto_a_strong_one_is_the_hinge():
+    from topoest_cl.polyhedron import _hinge_faces
+
+    c = np.array([[0.0, 0, 0], [1.0, 0, 0], [0.5, 1.0, 0], [0.5, 0.8, 0.05], [0.5, -1.0, 0]])
+    faces = np.array([[0, 1, 2], [0, 1, 3]])  # apexes 2 and 3 on the same side: folded
+    assert _hinge_faces(faces, np.array([3, 1]), c).tolist() == [False, True]
+    assert _hinge_faces(faces, np.array([1, 3]), c).tolist() == [True, False]
+    assert not _hinge_faces(faces, np.array([3, 3]), c).any()  # no side to prefer
+    assert not _hinge_faces(faces, np.array([0, 3]), c).any()  # fills are never hinges
+    flat = np.array([[0, 1, 2], [0, 1, 4]])  # a flat continuation
+    assert not _hinge_faces(flat, np.array([3, 1]), c).any()
+    # a partial fold (45 degrees between the half-planes) is folded, but no hinge
+    c45 = np.r_[c, [[0.5, np.cos(np.pi / 4), np.sin(np.pi / 4)]]]
+    assert _folded(c45[[0]], c45[[1]], c45[[2]], c45[[5]])[0]
+    assert not _hinge_faces(np.array([[0, 1, 2], [0, 1, 5]]), np.array([3, 1]), c45).any()
+
+
+@pytest.mark.parametrize("reverse", [False, True])
+def test_zip_joins_two_loops_into_an_annulus(reverse):
+    """Two concentric loops of 12 and 17 vertices, the inner one given in
+    either direction: the strip has 29 triangles, uses every loop edge once
+    and no diagonal twice, and closes the annulus without a twist (its
+    triangles all face the same way)."""
+    from topoest_cl.polyhedron import _zip
+    from topoest_cl.topology import analyse
+
+    t_in, t_out = np.linspace(0, 2 * np.pi, 12, endpoint=False), np.linspace(0, 2 * np.pi, 17, endpoint=False) + 0.1
+    c = np.r_[np.c_[np.cos(t_in), np.sin(t_in), np.zeros(12)], np.c_[2 * np.cos(t_out), 2 * np.sin(t_out), np.zeros(17)]]
+    a = list(range(12))[:: -1 if reverse else 1]
+    b = list(range(12, 29))
+    tris, mean_diag = _zip(a, b, c)
+    assert len(tris) == 29 and 1.0 < mean_diag < 1.6
+    topo = analyse(c, np.array(tris))
+    assert topo.is_cts and topo.boundary_loops == 2 and topo.euler == 0
+    n = np.cross(*(c[np.array(tris)[:, j]] - c[np.array(tris)[:, 0]] for j in (1, 2)))
+    assert (np.sign(n[:, 2]) == np.sign(n[0, 2])).all()

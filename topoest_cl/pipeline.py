@@ -442,6 +442,8 @@ def _mesh(
         "duplicates_merged": int(prep.pts_in.shape[0] - prep.n_distinct),
         "isolated_patches": int(dual.stats.get("isolated_patches", 0)),
         "holes_filled": int(dual.stats.get("filled", 0)),
+        "hinges_cut": int(dual.stats.get("hinges", 0)),
+        "rejoin_faces": int(dual.stats.get("rejoined", 0)),
         "adapt_reverted_nodes": 0,
         "adapt_unfolded_faces": 0,
         "adapt_sliver_nodes": 0,

@@ -10,7 +10,10 @@ neighbours that are adjacent themselves and less than 180 degrees apart
 proposes a junction.  A junction proposed by all three of its patches is
 taken; then the dual is repaired into a manifold (edges with more than two
 triangles, vertices with several fans, holes that are not on the data
-border) and checked, so that a failure is an error, never a bad mesh.
+border, faces folded flat onto a better-supported neighbour, which can
+hinge a region on inside out) and checked, so that a failure is an error,
+never a bad mesh.  A large piece cut off by the repairs is joined to the
+rest again by a strip between the two border loops (:func:`_rejoin_cut_off`).
 A hole is filled by ear-clipping (diagonals between adjacent patches first)
 unless its fill would span a gap in the data or lie on data that is meshed
 already (:func:`_hole_is_opening`); that decides, not the hole's size.
@@ -178,16 +181,23 @@ def _boundary_loops_list(faces: np.ndarray) -> list[list[int]]:
 FOLD_DEG = 60.0
 
 
-def _folded(a: np.ndarray, b: np.ndarray, c: np.ndarray, d: np.ndarray) -> np.ndarray:
+#: A face folded flatter than this onto a better-supported neighbour is a
+#: hinge (:func:`_hinge_faces`).  Measured: the rocker arm's hinge 5.6
+#: degrees; the bunny's partial folds at K = 800, 38-53 degrees, are left to
+#: the adaptation's unfolding (dropping them made its mesh worse).
+HINGE_DEG = 20.0
+
+
+def _folded(a: np.ndarray, b: np.ndarray, c: np.ndarray, d: np.ndarray, deg: float = FOLD_DEG) -> np.ndarray:
     """``(m,) bool``: triangles (a, b, c) and (b, a, d), points ``(m, 3)``,
     fold onto each other: their half-planes across edge ab are closer than
-    :data:`FOLD_DEG`."""
+    ``deg`` (:data:`FOLD_DEG`)."""
     u = b - a
     u = u / np.maximum(np.linalg.norm(u, axis=-1, keepdims=True), 1e-300)
     wc = (c - a) - np.einsum("ij,ij->i", c - a, u)[:, None] * u
     wd = (d - a) - np.einsum("ij,ij->i", d - a, u)[:, None] * u
     den = np.maximum(np.linalg.norm(wc, axis=-1) * np.linalg.norm(wd, axis=-1), 1e-300)
-    return np.einsum("ij,ij->i", wc, wd) / den > np.cos(np.radians(FOLD_DEG))
+    return np.einsum("ij,ij->i", wc, wd) / den > np.cos(np.radians(deg))
 
 
 def _fill_loop(
@@ -344,6 +354,28 @@ def _twisted_faces(faces: np.ndarray, votes: np.ndarray) -> np.ndarray:
     return drop
 
 
+def _hinge_faces(faces: np.ndarray, votes: np.ndarray, centroids: np.ndarray) -> np.ndarray:
+    """Proposed faces to drop ``(F,) bool``: of two faces folded flat onto
+    each other across an edge (:data:`HINGE_DEG`), the one fewer patches proposed.
+    Such a fold can hinge a whole region of the dual onto the rest, turned
+    inside out (rocker arm points, K = 1000: the top over the ring, 236 of
+    1,913 faces, on one edge between a face of 1 vote and one of 3)."""
+    _, _, fa, fb, he = face_adjacency(faces)
+    drop = np.zeros(len(faces), bool)
+    if fa.size == 0:
+        return drop
+    ca, cb = he[:, 0] % 3, he[:, 1] % 3
+    P = centroids[np.stack([faces[fa, ca], faces[fa, (ca + 1) % 3], faces[fa, (ca + 2) % 3], faces[fb, (cb + 2) % 3]], 1)]
+    i = np.flatnonzero(_folded(P[:, 0], P[:, 1], P[:, 2], P[:, 3], HINGE_DEG))
+    va, vb = votes[fa[i]], votes[fb[i]]
+    # only proposals (fills have 0 votes) and only where one side has more support
+    weak = np.where(va < vb, fa[i], np.where(vb < va, fb[i], -1))
+    wv = np.minimum(va, vb)
+    weak = weak[(weak >= 0) & (wv > 0)]
+    drop[weak] = True
+    return drop
+
+
 def _spurious_components(faces: np.ndarray, pairs: np.ndarray, k: int) -> np.ndarray:
     """Faces of dual components that are not the largest one within their
     connected piece of the patch adjacency graph (pieces cut off by repairs)."""
@@ -360,6 +392,90 @@ def _spurious_components(faces: np.ndarray, pairs: np.ndarray, k: int) -> np.nda
     order = np.argsort(size[fcomp], kind="stable")
     best[piece[order]] = fcomp[order]  # the last write is the largest
     return fcomp != best[piece]
+
+
+def _zip(a: list[int], b: list[int], centroids: np.ndarray) -> tuple[list[tuple[int, int, int]], float]:
+    """A strip of ``len(a) + len(b)`` triangles joining two vertex-disjoint
+    loops, from their closest pair, advancing each time on the loop whose
+    next diagonal is shorter; ``b`` is taken in the direction that gives the
+    shorter strip.  Returns the triangles and their mean diagonal length."""
+    A, B = centroids[a], centroids[b]
+    d = np.linalg.norm(A[:, None, :] - B[None, :, :], axis=2)
+    i0, j0 = np.unravel_index(int(np.argmin(d)), d.shape)
+    best: tuple[list[tuple[int, int, int]], float] = ([], np.inf)
+    for step in (1, -1):
+        ai = [a[(i0 + t) % len(a)] for t in range(len(a) + 1)]
+        bj = [b[(j0 + step * t) % len(b)] for t in range(len(b) + 1)]
+        i = j = 0
+        tris, total = [], 0.0
+        while i < len(a) or j < len(b):
+            da = np.linalg.norm(centroids[ai[i + 1]] - centroids[bj[j]]) if i < len(a) else np.inf
+            db = np.linalg.norm(centroids[ai[i]] - centroids[bj[j + 1]]) if j < len(b) else np.inf
+            if da <= db:
+                tris.append((ai[i], ai[i + 1], bj[j]))
+                i += 1
+                total += da
+            else:
+                tris.append((ai[i], bj[j + 1], bj[j]))
+                j += 1
+                total += db
+        if total < best[1]:
+            best = (tris, total)
+    return best[0], best[1] / max(1, len(best[0]))
+
+
+def _rejoin_cut_off(faces: np.ndarray, drop: np.ndarray, centroids: np.ndarray, min_faces: int = 20) -> list[tuple[int, int, int]]:
+    """Strips (:func:`_zip`) that join each large piece cut off from the
+    dual (``drop``: its faces, about to be removed) by its longest border loop to
+    the closest border loop of the rest, where the strip is short (mean
+    diagonal under twice the loops' mean edge) and folds over neither side.
+    A region hinged on by a fold (:func:`_hinge_faces`) is cut off by the
+    repairs; joined again this way it comes out the right way round."""
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components
+
+    rest_loops = [l for l in _boundary_loops_list(faces[~drop]) if len(l) >= 3]
+    cut = faces[drop]
+    if not rest_loops or len(cut) < min_faces:
+        return []
+    e_all, c_all, fe_all = edges_of(faces)
+    edge_set = {tuple(x) for x in e_all.tolist()}
+    k = centroids.shape[0]
+    e, _, _ = edges_of(cut)
+    _, comp = connected_components(coo_matrix((np.ones(len(e)), (e[:, 0], e[:, 1])), shape=(k, k)), directed=False)
+    fcomp = comp[cut[:, 0]]
+    out: list[tuple[int, int, int]] = []
+    used_loops: set[int] = set()
+    for cid in np.flatnonzero(np.bincount(fcomp) >= min_faces).tolist():
+        loops = _boundary_loops_list(cut[fcomp == cid])
+        if not loops:
+            continue
+        lc = max(loops, key=len)  # its outer border; the others are holes still to fill
+        cands = []
+        for li, lb in enumerate(rest_loops):
+            if li in used_loops or set(lb) & set(lc):
+                continue
+            tris, mean_diag = _zip(lc, lb, centroids)
+            ring = np.r_[centroids[lc] - np.roll(centroids[lc], -1, 0), centroids[lb] - np.roll(centroids[lb], -1, 0)]
+            cands.append((mean_diag / float(np.linalg.norm(ring, axis=1).mean()), li, tris))
+        if not cands:
+            continue
+        ratio, li, tris = min(cands, key=lambda c: c[0])
+        new = {(min(x, y), max(x, y)) for t in tris for x, y in ((t[0], t[1]), (t[1], t[2]), (t[2], t[0]))}
+        loop_edges = {(min(x, y), max(x, y)) for l in (lc, rest_loops[li]) for x, y in zip(l, l[1:] + l[:1])}
+        if ratio >= 2.0 or (new - loop_edges) & edge_set:
+            continue
+        # no strip triangle may fold over the triangle beyond its loop edge
+        fb, tb = np.nonzero(c_all[fe_all] == 1)
+        apex = dict(zip(map(tuple, e_all[fe_all[fb, tb]].tolist()), faces[fb, (tb + 2) % 3].tolist()))
+        rows = [(x, y, t[(j + 2) % 3], apex[(min(x, y), max(x, y))]) for t in tris for j, (x, y) in enumerate(((t[0], t[1]), (t[1], t[2]), (t[2], t[0]))) if (min(x, y), max(x, y)) in apex]
+        if rows:
+            P = centroids[np.asarray(rows, np.int64)]
+            if _folded(P[:, 0], P[:, 1], P[:, 2], P[:, 3]).mean() > 0.1:
+                continue
+        used_loops.add(li)
+        out.extend(tris)
+    return out
 
 
 def build_dual(
@@ -388,7 +504,7 @@ def build_dual(
     tri = tri[first]
     order = np.argsort(-votes, kind="stable")
     faces, fvotes = tri[order], votes[order]
-    stats = {"proposed": int(uk.size), "agreed": int((votes >= 3).sum()), "filled": 0, "removed": 0}
+    stats = {"proposed": int(uk.size), "agreed": int((votes >= 3).sum()), "filled": 0, "removed": 0, "hinges": 0, "rejoined": 0}
     kept_open: set[tuple[int, ...]] = set()  # holes left open (openings, or no fill found)
     openings: set[tuple[int, ...]] = set()  # holes judged openings of the data
     pat_set = set(map(tuple, np.sort(pairs, axis=1).tolist()))
@@ -434,8 +550,18 @@ def build_dual(
         # 3. pieces cut off from their surface, and faces that prevent a
         # consistent orientation
         drop = _spurious_components(faces, pairs, k)
+        if drop.any():
+            strips = _rejoin_cut_off(faces, drop, centroids)
+            if strips:
+                faces = np.concatenate([faces, np.array(strips, np.int64)])
+                fvotes = np.concatenate([fvotes, np.zeros(len(strips), np.int64)])
+                stats["rejoined"] += len(strips)
+                continue
         if not drop.any():
             drop = _twisted_faces(faces, fvotes)
+        if not drop.any():
+            drop = _hinge_faces(faces, fvotes, centroids)
+            stats["hinges"] += int(drop.sum())
         if drop.any():
             faces, fvotes = faces[~drop], fvotes[~drop]
             stats["removed"] += int(drop.sum())
