@@ -333,6 +333,29 @@ def _mesh_refined(prep: _Prepared, part, k: int, **kw) -> TopologyResult:
     return res
 
 
+#: A patch with at least this share of its points on a border of the data
+#: (and 2 points) is on the data's border.  Measured: patches without a
+#: junction on the bunny's base (K = 800) 9-24 %; on its ears (K = 200, a
+#: thin part) and on the closed rocker arm 0-2 of 5-26 points.
+BORDER_PATCH_SHARE = 0.08
+
+
+def _on_data_border(surface: Surface, labels: np.ndarray, which: np.ndarray) -> np.ndarray:
+    """``(K',) bool``: patches of ``which`` (bool ``(K',)``) on a border of
+    the data (:data:`BORDER_PATCH_SHARE`); a patch without a junction there
+    is a ragged edge of open data, not a thin part, and is not refined
+    (bunny, K = 800: a whole meshing round, about 0.17 s, for nothing)."""
+    out = np.zeros(which.size, bool)
+    if not which.any():
+        return out
+    idx = np.flatnonzero((labels >= 0) & which[np.maximum(labels, 0)])
+    lab = labels[idx]
+    on = np.bincount(lab[surface.border(idx)], minlength=which.size)
+    tot = np.bincount(lab, minlength=which.size)
+    out[which] = (on[which] >= 2) & (on[which] >= BORDER_PATCH_SHARE * tot[which])
+    return out
+
+
 def _coarse_patches(part_labels: np.ndarray, sub_labels: np.ndarray, kept: np.ndarray, edges: np.ndarray) -> np.ndarray:
     """Partition patches to split: those holding points of a (sub)patch that
     got no mesh vertex, with their neighbours in the point graph."""
@@ -412,7 +435,7 @@ def _mesh(
         op = dual.opening
         by_opening[pairs[:, 0][op[pairs[:, 1]]]] = True
         by_opening[pairs[:, 1][op[pairs[:, 0]]]] = True
-    coarse = _coarse_patches(part.labels, labels, kept | by_opening, surface.edges)
+    coarse = _coarse_patches(part.labels, labels, kept | by_opening | _on_data_border(surface, labels, ~kept), surface.edges)
     if not kept.all():
         labels = _merge_unused(labels, kept, pairs, support)
     unmeshed = int(((labels >= 0) & ~kept[np.maximum(labels, 0)]).sum())

@@ -1,0 +1,58 @@
+"""The surface models' border tests, and the refinement rule that relies on them."""
+
+from __future__ import annotations
+
+import numpy as np
+
+import shapes
+from conftest import data_file
+from topoest_cl import io
+from topoest_cl.normals import point_normals
+from topoest_cl.surface import MeshSurface, PointSurface
+
+
+def test_point_border_is_the_rim_of_a_disk():
+    p = shapes.disk(8000, seed=3)
+    s = PointSurface(p, point_normals(p))
+    b = s.border(np.arange(p.shape[0]))
+    r = np.linalg.norm(p[:, :2], axis=1)
+    spacing = float(np.median(s.spacing))  # the distance to the 8th neighbour
+    assert b[r > 1.0 - 0.3 * spacing].mean() > 0.85  # the outermost ring
+    assert not b[r < 1.0 - 2.0 * spacing].any()  # nothing inside
+
+
+def test_closed_surfaces_have_almost_no_point_border():
+    for p in (shapes.sphere(8000, seed=1), shapes.torus(12000, seed=2)):
+        s = PointSurface(p, point_normals(p))
+        # random sampling leaves a rare wide gap (3 of 8,000 on the sphere)
+        assert s.border(np.arange(p.shape[0])).mean() < 0.002
+
+
+def test_anisotropic_rocker_arm_sampling_has_few_false_border_points():
+    v, _ = io.read_mesh(data_file("rocker-arm.obj"))
+    s = PointSurface(v, point_normals(v))
+    assert s.border(np.arange(v.shape[0])).mean() < 0.03  # 1.2 % measured
+
+
+def test_mesh_border_is_exact():
+    v, f = io.read_mesh(data_file("stanford-bunny.obj"))
+    s = MeshSurface(v, f, np.zeros_like(v))
+    e = np.sort(np.concatenate([f[:, [0, 1]], f[:, [1, 2]], f[:, [2, 0]]]), axis=1)
+    u, c = np.unique(e, axis=0, return_counts=True)
+    expect = np.zeros(v.shape[0], bool)
+    expect[u[c == 1].ravel()] = True
+    assert expect.sum() == 22 + 39 + 40 + 42 + 80  # the five holes in the base
+    assert np.array_equal(s.border(np.arange(v.shape[0])), expect)
+
+
+def test_ragged_border_patches_are_not_refined(bunny_points):
+    """Patches without a junction on the bunny's open base are a ragged edge
+    of the data: K = 800 runs no refinement round (it ran one, about 0.17 s,
+    for 3-5 such patches), while the ears at K = 200, a thin part with no
+    border, still are refined (test_thin_parts_narrower_than_a_patch...)."""
+    from topoest_cl import estimate
+
+    for seed in (0, 1):
+        r = estimate(bunny_points, 800, seed=seed, adapt_iterations=0)
+        assert r.stats["patches_refined"] == 0 and "refine" not in r.timings
+        assert r.stats["genus"] == 0 and r.stats["boundary_loops"] >= 1
