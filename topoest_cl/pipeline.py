@@ -402,7 +402,7 @@ def _mesh(
     timings["adjacency"] = time.perf_counter() - t0
 
     t0 = time.perf_counter()
-    dual = build_dual(cents, pnormals, pairs, sp, labels)
+    dual = build_dual(cents, pnormals, pairs, sp, labels, tree=getattr(surface, "tree", None))
     timings["polyhedron"] = time.perf_counter() - t0
 
     t0 = time.perf_counter()

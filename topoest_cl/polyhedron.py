@@ -312,6 +312,17 @@ def _hole_is_opening(
     return bool(covered.mean() < 0.5)
 
 
+def _orientable(faces: np.ndarray) -> bool:
+    """Can the (edge-manifold) faces be oriented consistently?  The
+    vectorised :func:`orient_faces` answers in a few ms where the face by
+    face :func:`_twisted_faces` takes about 15 (bunny, K = 800)."""
+    try:
+        orient_faces(faces)
+    except ValueError:
+        return False
+    return True
+
+
 def _twisted_faces(faces: np.ndarray, votes: np.ndarray) -> np.ndarray:
     """Faces to drop so that the rest can be oriented: grow an orientation
     from the best-supported faces over shared edges; a face that meets
@@ -486,14 +497,16 @@ def build_dual(
     labels: np.ndarray,
     max_rounds: int = 40,
     max_hole: int = 400,
+    tree=None,
 ) -> Dual:
     """The dual complex of ``K`` patches: centroids ``(K, 3)``, patch normals
     ``(K, 3)``, PAT pairs ``(P, 2)``, the input ``points (n, 3)`` and their
     patch ``labels (n,)`` (to tell holes of the dual from openings of the data).  Raises RuntimeError if no
-    manifold dual can be made."""
+    manifold dual can be made.  ``tree``: a ``cKDTree`` of ``points`` to reuse."""
     from scipy.spatial import cKDTree
 
-    tree = cKDTree(points)
+    if tree is None or tree.n != len(points):
+        tree = cKDTree(points)
     k = centroids.shape[0]
     cand = umbrella_candidates(centroids, normals, pairs)
     tri = np.sort(cand, axis=1)
@@ -557,7 +570,7 @@ def build_dual(
                 fvotes = np.concatenate([fvotes, np.zeros(len(strips), np.int64)])
                 stats["rejoined"] += len(strips)
                 continue
-        if not drop.any():
+        if not drop.any() and not _orientable(faces):
             drop = _twisted_faces(faces, fvotes)
         if not drop.any():
             drop = _hinge_faces(faces, fvotes, centroids)

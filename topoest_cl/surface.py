@@ -112,15 +112,28 @@ class PointSurface(Surface):
     def _fit(self, q: np.ndarray, allowed: np.ndarray | None, labels: np.ndarray | None, m: int) -> tuple[np.ndarray, ...]:
         """Weighted local quadric fits at ``q (Q, 3)``: centre, frame (e1, e2,
         normal) and coefficients of z = a u^2 + b uv + c v^2 + d u + e v + f."""
-        m0 = min(4 * m if allowed is not None else m, self.points.shape[0])
-        dist, nb = self.tree.query(q, m0, workers=-1)
+        n = self.points.shape[0]
+        restricted = allowed is not None and labels is not None
+        # with allowed patches: the 2m nearest first, 4m where fewer than m of
+        # them are allowed (the same m nearest allowed ones; 1.5x faster)
+        dist, nb = self.tree.query(q, min(2 * m if restricted else m, n), workers=-1)
         dist, nb = dist.reshape(len(q), -1), nb.reshape(len(q), -1)
         valid = np.ones(nb.shape, bool)
-        if allowed is not None and labels is not None:
-            lab = labels[nb]
-            valid = (lab[:, :, None] == allowed[:, None, :]).any(axis=2)
+        if restricted:
+            valid = (labels[nb][:, :, None] == allowed[:, None, :]).any(axis=2)
+            short = np.flatnonzero(valid.sum(axis=1) < m)
+            m4 = min(4 * m, n)
+            if short.size and m4 > nb.shape[1]:
+                d4, n4 = self.tree.query(q[short], m4, workers=-1)
+                d4, n4 = d4.reshape(len(short), -1), n4.reshape(len(short), -1)
+                v4 = (labels[n4][:, :, None] == allowed[short][:, None, :]).any(axis=2)
+                pad = m4 - nb.shape[1]
+                dist = np.concatenate([dist, np.full((len(q), pad), np.inf)], axis=1)
+                nb = np.concatenate([nb, np.zeros((len(q), pad), nb.dtype)], axis=1)
+                valid = np.concatenate([valid, np.zeros((len(q), pad), bool)], axis=1)
+                dist[short], nb[short], valid[short] = d4, n4, v4
             few = valid.sum(axis=1) < 6
-            valid[few] = True
+            valid[few] = np.isfinite(dist[few])
         # keep the m nearest valid neighbours (a stable sort keeps distance order)
         if nb.shape[1] > m:
             pick = np.argsort(~valid, axis=1, kind="stable")[:, :m]
@@ -129,21 +142,22 @@ class PointSurface(Surface):
         w = valid * np.exp(-((dist / (1.5 * h[:, None])) ** 2))
         w /= w.sum(axis=1, keepdims=True)
         P = self.points[nb]
-        mu = np.einsum("qm,qmk->qk", w, P)
+        # batched matmuls: about 2x faster here than the equivalent einsums
+        mu = (w[:, None, :] @ P)[:, 0, :]
         D = P - mu[:, None, :]
-        C = np.einsum("qm,qmi,qmj->qij", w, D, D)
+        Dw = D * w[:, :, None]
+        C = Dw.transpose(0, 2, 1) @ D
         _, vecs = np.linalg.eigh(C)
         e1, e2, nrm = vecs[:, :, 2], vecs[:, :, 1], vecs[:, :, 0]
-        u = np.einsum("qmk,qk->qm", D, e1)
-        v = np.einsum("qmk,qk->qm", D, e2)
-        z = np.einsum("qmk,qk->qm", D, nrm)
+        uvz = D @ vecs  # columns: along nrm, e2, e1
+        u, v, z = uvz[:, :, 2], uvz[:, :, 1], uvz[:, :, 0]
         A = np.stack([u * u, u * v, v * v, u, v, np.ones_like(u)], axis=2)
-        AtW = A * w[:, :, None]
-        M = np.einsum("qmi,qmj->qij", AtW, A)
-        scale = np.einsum("qii->q", M)[:, None, None] / 6.0
+        AtW = (A * w[:, :, None]).transpose(0, 2, 1)
+        M = AtW @ A
+        scale = np.trace(M, axis1=1, axis2=2)[:, None, None] / 6.0
         M += 1e-6 * scale * np.eye(6)[None]
-        rhs = np.einsum("qmi,qm->qi", AtW, z)
-        coef = np.linalg.solve(M, rhs[..., None])[..., 0]
+        rhs = AtW @ z[:, :, None]
+        coef = np.linalg.solve(M, rhs)[..., 0]
         return mu, e1, e2, nrm, coef
 
     @staticmethod
