@@ -528,14 +528,17 @@ def build_dual(
         if (c > 2).any():
             order = np.argsort(-fvotes, kind="stable")
             faces, fvotes, fe = faces[order], fvotes[order], fe[order]
+            # only faces on such edges can lose (the rest have no edge in 3 faces)
+            over = c > 2
             seen = np.zeros(len(e), np.int64)
             keep = np.ones(len(faces), bool)
-            for t in range(len(faces)):
-                es = fe[t]
-                if (seen[es] >= 2).any():
+            for t in np.flatnonzero(over[fe].any(axis=1)).tolist():
+                es = [x for x in fe[t].tolist() if over[x]]
+                if any(seen[x] >= 2 for x in es):
                     keep[t] = False
                 else:
-                    seen[es] += 1
+                    for x in es:
+                        seen[x] += 1
             stats["removed"] += int((~keep).sum())
             faces, fvotes = faces[keep], fvotes[keep]
             changed = True
