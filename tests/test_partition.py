@@ -129,3 +129,55 @@ def test_integer_and_float32_input_accepted():
     assert r.k == 20 and np.bincount(r.labels).min() >= 1
     r32 = partition(pts.astype(np.float32), 20)
     np.testing.assert_array_equal(r.labels, r32.labels)
+
+
+def _local_case(n=20000, k=600, seed=0):
+    """Points, centroids and current labels as in a Lloyd pass: the labels
+    are the nearest of the centroids before they moved a little."""
+    rng = np.random.default_rng(seed)
+    pts = rng.normal(size=(n, 3)) * [1.0, 0.6, 0.05]
+    c0 = pts[rng.choice(n, k, replace=False)]
+    labels = assign_nearest_reference(pts, c0)
+    cents = c0 + rng.normal(scale=0.02, size=c0.shape)
+    return pts, cents, labels
+
+
+def test_local_assign_kernel_matches_numpy_reference(cl_device):
+    from topoest_cl.partition import LocalAssigner, _frame, assign_candidates_reference
+
+    pts, cents, labels = _local_case()
+    centre, scale = _frame(pts)
+    x, c = (pts - centre) / scale, (cents - centre) / scale
+    la = LocalAssigner(x.astype(np.float32), cl_device)
+    got, unsure = la.raw(c, labels)
+    ref, ref_unsure = assign_candidates_reference(x.astype(np.float32).astype(np.float64), labels, c)
+    # float32 against float64: a handful of near-ties and near-threshold flags
+    assert (got != ref).sum() <= 5 and (unsure != ref_unsure).sum() <= 5
+    assert 0 < unsure.sum() < 0.2 * len(pts)  # some points are unsure, most are proven (7 % here)
+
+
+def test_local_assignment_is_exact(cl_device):
+    """After the host re-assigns the unsure points, every label is the
+    nearest centroid, as with the O(nK) kernel, including centroids moved
+    far (an empty patch relocated)."""
+    from topoest_cl.partition import LocalAssigner, _frame
+
+    pts, cents, labels = _local_case(seed=1)
+    cents[:20] = pts[np.random.default_rng(2).choice(len(pts), 20)]  # far jumps
+    centre, scale = _frame(pts)
+    la = LocalAssigner(((pts - centre) / scale).astype(np.float32), cl_device)
+    got = la((cents - centre) / scale, labels)
+    _check_assignment(pts, cents, got)
+    assert la.unsure > 0
+
+
+def test_partition_with_local_passes(bunny_points):
+    """Forced on the bunny at K = 800 (by default they start at 5e8 pairs per
+    pass): exact nearest labels at the end, and an inertia within 0.5 % of
+    the full passes' (the trajectories part at float32 near-ties)."""
+    full = partition(bunny_points, 800, seed=0, local=False)
+    loc = partition(bunny_points, 800, seed=0, local=True)
+    _check_assignment(bunny_points, loc.centroids, loc.labels)
+    assert np.bincount(loc.labels, minlength=800).min() > 0
+    assert abs(loc.inertia / full.inertia - 1) < 0.005
+    assert loc.timings["unsure_points"] >= 0 and "unsure_points" in loc.timings

@@ -105,6 +105,104 @@ class Assigner:
         return self._out[: self.n].copy()
 
 
+#: Candidates per point in a local Lloyd pass (``kernels/assign_local.cl``).
+LOCAL_CANDIDATES = 16
+#: Local passes are used where one full pass would score this many
+#: point-centroid pairs (10^6 points and K = 500); below it the O(nK) kernel
+#: is fast enough and the results stay those of the full assignment.
+LOCAL_MIN_PAIRS = 5e8
+
+
+class LocalAssigner:
+    """Exact nearest-centroid assignment that scores each point against the
+    :data:`LOCAL_CANDIDATES` centroids nearest its current one only (OpenCL),
+    then re-assigns the points the kernel cannot prove right with a KD-tree
+    over the centroids.  O(n C) instead of O(n K) per pass."""
+
+    def __init__(self, points32: np.ndarray, device: "_device.Device", candidates: int = LOCAL_CANDIDATES):
+        self.dev = device
+        self.C = int(candidates)
+        self.n = int(points32.shape[0])
+        ls = device.local_size("assign_candidates")
+        self.n_pad = -(-self.n // ls) * ls
+        cols = np.empty((3, self.n_pad), np.float32)
+        cols[:, : self.n] = points32.T
+        cols[:, self.n :] = cols[:, :1]
+        self._x64 = points32.astype(np.float64)
+        self._bufs = [device.to_device(cols[i]) for i in range(3)]
+        self._lab_in = device.empty(4 * self.n_pad)
+        self._lab_out = device.empty(4 * self.n_pad)
+        self._unsure = device.empty(4 * self.n_pad)
+        self._kernel = device.kernel("assign_local", "assign_candidates")
+        self._in = np.zeros(self.n_pad, np.int32)
+        self._out = np.empty(self.n_pad, np.int32)
+        self._flag = np.empty(self.n_pad, np.int32)
+        #: points re-assigned on the host in the last call
+        self.unsure = 0
+
+    def tables(self, centroids: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Candidates ``(k, C) int32`` (-1 padded; the centroid itself first)
+        and the distance from each centroid to its nearest non-candidate ``(k,)``."""
+        from scipy.spatial import cKDTree
+
+        k = centroids.shape[0]
+        q = min(self.C + 1, k)
+        dd, nn = cKDTree(centroids).query(centroids, q)
+        dd, nn = dd.reshape(k, -1), nn.reshape(k, -1)
+        cand = np.full((k, self.C), -1, np.int32)
+        cand[:, : min(self.C, q)] = nn[:, : self.C]
+        radius = dd[:, self.C] if k > self.C else np.full(k, np.inf)
+        return cand, radius
+
+    def __call__(self, centroids: np.ndarray, labels: np.ndarray) -> np.ndarray:
+        """centroids ``(k, 3)`` (scaled frame), current labels ``(n,)`` -> ``(n,) int32``."""
+        from scipy.spatial import cKDTree
+
+        out, flag = self.raw(centroids, labels)
+        idx = np.flatnonzero(flag)
+        self.unsure = int(idx.size)
+        if idx.size:
+            out[idx] = cKDTree(centroids).query(self._x64[idx])[1]
+        return out
+
+    def raw(self, centroids: np.ndarray, labels: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The kernel's best candidate ``(n,) int32`` and unsure flags ``(n,) bool``."""
+        cand, radius = self.tables(centroids)
+        c4 = np.empty((centroids.shape[0], 4), np.float32)
+        c4[:, :3] = centroids
+        c4[:, 3] = np.minimum(radius, np.finfo(np.float32).max)
+        self._in[: self.n] = labels
+        self._in[self.n :] = self._in[0]
+        cand_buf = self.dev.to_device(cand.reshape(-1))
+        cent_buf = self.dev.to_device(c4)
+        self.dev.write(self._lab_in, self._in)
+        self.dev.run(self._kernel, "assign_candidates", self.n_pad, *self._bufs, self._lab_in, cand_buf, np.int32(self.C), cent_buf, self._lab_out, self._unsure)
+        self.dev.read(self._lab_out, self._out)
+        self.dev.read(self._unsure, self._flag)
+        return self._out[: self.n].copy(), self._flag[: self.n] != 0
+
+
+def assign_candidates_reference(points: np.ndarray, labels: np.ndarray, centroids: np.ndarray, candidates: int = LOCAL_CANDIDATES) -> tuple[np.ndarray, np.ndarray]:
+    """NumPy float64 reference of ``kernels/assign_local.cl``: points ``(n, 3)``,
+    current labels ``(n,)``, centroids ``(k, 3)`` -> best candidate ``(n,) int32``
+    and the unsure flags ``(n,) bool`` (before the host's exact re-assignment)."""
+    from scipy.spatial import cKDTree
+
+    x = np.asarray(points, np.float64)
+    c = np.asarray(centroids, np.float64)
+    k, C = c.shape[0], int(candidates)
+    q = min(C + 1, k)
+    dd, nn = cKDTree(c).query(c, q)
+    dd, nn = dd.reshape(k, -1), nn.reshape(k, -1)
+    radius = dd[:, C] if k > C else np.full(k, np.inf)
+    cand = nn[:, :C][labels]
+    d = ((x[:, None, :] - c[cand]) ** 2).sum(axis=2)
+    best = np.argmin(d, axis=1)
+    da = np.linalg.norm(x - c[labels], axis=1)
+    unsure = ~(np.sqrt(d[np.arange(len(x)), best]) <= radius[labels] - da - 1e-5)
+    return cand[np.arange(len(x)), best].astype(np.int32), unsure
+
+
 def assign_nearest(points: np.ndarray, centroids: np.ndarray, device: "_device.Device | str | None" = None) -> np.ndarray:
     """Index of the nearest centroid for each point, on OpenCL.
 
@@ -247,16 +345,19 @@ def partition(
     max_iter: int = 40,
     tol: float = 1e-4,
     min_points_per_patch: int = MIN_POINTS_PER_PATCH,
+    local: bool | None = None,
 ) -> Partition:
     """LBG K-means partition of ``points`` ``(n, 3)`` into exactly ``k`` non-empty patches.
 
     Deterministic for a given ``seed`` on a given device.  ``max_iter`` and
     ``tol`` bound the final global Lloyd passes (stop when the relative
-    inertia drop of a pass is at most ``tol``).
+    inertia drop of a pass is at most ``tol``).  ``local``: Lloyd passes by
+    :class:`LocalAssigner` (exact, O(n C)) instead of the O(nK) kernel; by
+    default where a pass would score :data:`LOCAL_MIN_PAIRS` pairs.
     """
     pts = as_points(points)
     k = check_k(k, pts.shape[0], min_points_per_patch)
-    return _lbg(pts, [k], seed, device, max_iter, tol)[0]
+    return _lbg(pts, [k], seed, device, max_iter, tol, local)[0]
 
 
 def partition_multires(
@@ -280,7 +381,7 @@ def partition_multires(
     if len(set(ks)) != len(ks):
         raise ValueError(f"ks has repeated values: {list(ks)}")
     order = sorted(ks)
-    parts = dict(zip(order, _lbg(pts, order, seed, device, max_iter, tol)))
+    parts = dict(zip(order, _lbg(pts, order, seed, device, max_iter, tol, None)))
     return [parts[k] for k in ks]
 
 
@@ -291,6 +392,7 @@ def _lbg(
     device: "_device.Device | str | None",
     max_iter: int,
     tol: float,
+    local: bool | None,
 ) -> list[Partition]:
     """Splitting run through the increasing ``ks``; a refined partition per level."""
     t_start = time.perf_counter()
@@ -304,16 +406,28 @@ def _lbg(
     x32 = ((pts - centre) / scale).astype(np.float32)
     cl = _Cloud(x32.astype(np.float64))
     assigner = Assigner(x32, dev)
+    use_local = local if local is not None else n * ks[-1] >= LOCAL_MIN_PAIRS
+    near = LocalAssigner(x32, dev) if use_local else None
     timings["upload"] = time.perf_counter() - t0
+    timings["unsure_points"] = 0.0
 
     labels = np.zeros(n, np.int64)
     c, counts, sse = _centroids(cl, labels, 1)
     t_split = t_lloyd = 0.0
 
-    def lloyd(c: np.ndarray):
+    def assign(c: np.ndarray, prev: np.ndarray) -> np.ndarray:
+        # every label is the nearest centroid either way; the local pass needs
+        # the current labels and pays off only beyond a few dozen centroids
+        if near is None or c.shape[0] <= 4 * near.C:
+            return assigner(c)
+        lab = near(c, prev)
+        timings["unsure_points"] += near.unsure
+        return lab
+
+    def lloyd(c: np.ndarray, prev: np.ndarray):
         kk = c.shape[0]
         for _ in range(8):
-            lab = assigner(c)
+            lab = assign(c, prev)
             c2, cnt, err = _centroids(cl, lab, kk)
             empty = cnt == 0
             if not empty.any():
@@ -334,7 +448,7 @@ def _lbg(
                 raise ValueError(f"k={k} is larger than the number of distinct points ({kc})")
             t_split += time.perf_counter() - t0
             t0 = time.perf_counter()
-            labels, c, counts, sse = lloyd(c)
+            labels, c, counts, sse = lloyd(c, labels)
             t_lloyd += time.perf_counter() - t0
             pb.update(made)
 
@@ -342,19 +456,19 @@ def _lbg(
         history = [float(sse.sum())]
         lb = progress.bar(max_iter, f"Lloyd k={k}", unit="pass")
         for _ in range(max_iter):
-            labels, c, counts, sse = lloyd(c)
+            labels, c, counts, sse = lloyd(c, labels)
             history.append(float(sse.sum()))
             lb.update(1)
             if history[-2] - history[-1] <= tol * history[-2]:
                 break
         lb.close()
         # final assignment step, so that every label is the nearest final centroid
-        labels = assigner(c)
+        labels = assign(c, labels)
         for _ in range(8):
             if np.bincount(labels, minlength=k).min() > 0:
                 break
-            labels, c, counts, sse = lloyd(c)
-            labels = assigner(c)
+            labels, c, counts, sse = lloyd(c, labels)
+            labels = assign(c, labels)
         else:
             raise RuntimeError(f"K-means kept producing empty patches at k={k}")
         t_lloyd += time.perf_counter() - t0
