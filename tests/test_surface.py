@@ -52,7 +52,43 @@ def test_ragged_border_patches_are_not_refined(bunny_points):
     border, still are refined (test_thin_parts_narrower_than_a_patch...)."""
     from topoest_cl import estimate
 
-    for seed in (0, 1):
+    from topoest_cl.metrics import point_to_mesh
+
+    for seed in (0, 1, 2):
         r = estimate(bunny_points, 800, seed=seed, adapt_iterations=0)
         assert r.stats["patches_refined"] == 0 and "refine" not in r.timings
         assert r.stats["genus"] == 0 and r.stats["boundary_loops"] >= 1
+    # only patches on the rim, between two others, are excused: a strip of
+    # the range view without junctions (3,125 points, 23.6 % of the diagonal
+    # away) is refined again
+    pts = io.read_points(data_file("bun000.ply"))
+    r = estimate(pts, 1500, seed=2, adapt_iterations=0)
+    d = np.abs(point_to_mesh(pts, r.vertices, r.faces)) / np.linalg.norm(np.ptp(pts, axis=0))
+    assert r.stats["patches_refined"] > 0 and d.max() < 0.1 and (d > 0.05).sum() < 200  # 7.6 %, 61 points
+
+
+def test_holes_along_an_input_mesh_border_stay_open():
+    """The bunny mesh has five holes in its base (4-17 % of the diagonal
+    across, a patch is about 3 %).  Its border is exact, so a hole of the
+    dual along it is an opening: K = 800 keeps 4 of them (the smallest is
+    covered by junctions), 1-2 before, while the closed rocker arm mesh
+    stays closed."""
+    from topoest_cl import estimate
+
+    v, f = io.read_mesh(data_file("stanford-bunny.obj"))
+    for seed in (0, 1):
+        r = estimate((v, f), 800, seed=seed, adapt_iterations=0)
+        assert r.stats["genus"] == 0 and r.stats["boundary_loops"] == 4
+    v, f = io.read_mesh(data_file("rocker-arm.obj"))
+    r = estimate((v, f), 800, adapt_iterations=0)
+    assert r.stats["genus"] == 1 and r.stats["boundary_loops"] == 0
+
+
+def test_border_share_counts_patches_with_a_border_point():
+    from topoest_cl.polyhedron import BORDER_SHARE, _border_share
+
+    labels = np.array([0, 0, 1, 1, 2, 2, 3, -1])
+    on = np.array([False, True, False, False, True, True, False, True])
+    share = _border_share(np.array([0, 1, 2, 3]), labels, lambda idx: on[idx])
+    assert share == 0.5 and share >= BORDER_SHARE
+    assert _border_share(np.array([1, 3]), labels, lambda idx: on[idx]) == 0.0

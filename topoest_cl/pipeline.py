@@ -402,7 +402,11 @@ def _mesh(
     timings["adjacency"] = time.perf_counter() - t0
 
     t0 = time.perf_counter()
-    dual = build_dual(cents, pnormals, pairs, sp, labels, tree=getattr(surface, "tree", None))
+    # an input mesh's border is exact: a dual hole along it is an opening of
+    # the data (bunny mesh, K = 800: 4 of its 5 base holes kept, 2 before).
+    # A point cloud's border test is not as sure (the rocker arm's rows of
+    # samples give false border points): its holes are judged by their fill
+    dual = build_dual(cents, pnormals, pairs, sp, labels, tree=getattr(surface, "tree", None), border=surface.border if surface.is_mesh else None)
     timings["polyhedron"] = time.perf_counter() - t0
 
     t0 = time.perf_counter()
@@ -435,7 +439,18 @@ def _mesh(
         op = dual.opening
         by_opening[pairs[:, 0][op[pairs[:, 1]]]] = True
         by_opening[pairs[:, 1][op[pairs[:, 0]]]] = True
-    coarse = _coarse_patches(part.labels, labels, kept | by_opening | _on_data_border(surface, labels, ~kept), surface.edges)
+    # a patch without a junction on an opening of the dual, or between two
+    # others (PAT degree 2) beside one, and on the data's border is a ragged edge of
+    # open data: not refined at all (its points go to a neighbour, within a
+    # patch).  Without the degree bound a strip of bun000 (K = 1500, seed 2,
+    # 3,125 points) was lost instead of refined
+    on_rim = dual.opening if dual.opening is not None else np.zeros(kk, bool)
+    beside = on_rim.copy()
+    beside[pairs[:, 0][on_rim[pairs[:, 1]]]] = True
+    beside[pairs[:, 1][on_rim[pairs[:, 0]]]] = True
+    deg = np.bincount(pairs.reshape(-1), minlength=kk)
+    ragged = _on_data_border(surface, labels, ~kept & beside & ((deg <= 2) | on_rim))
+    coarse = _coarse_patches(part.labels, labels, kept | by_opening | ragged, surface.edges)
     if not kept.all():
         labels = _merge_unused(labels, kept, pairs, support)
     unmeshed = int(((labels >= 0) & ~kept[np.maximum(labels, 0)]).sum())

@@ -14,9 +14,10 @@ border, faces folded flat onto a better-supported neighbour, which can
 hinge a region on inside out) and checked, so that a failure is an error,
 never a bad mesh.  A large piece cut off by the repairs is joined to the
 rest again by a strip between the two border loops (:func:`_rejoin_cut_off`).
-A hole is filled by ear-clipping (diagonals between adjacent patches first)
-unless its fill would span a gap in the data or lie on data that is meshed
-already (:func:`_hole_is_opening`); that decides, not the hole's size.
+A hole along a border of the data is an opening (:data:`BORDER_SHARE`);
+another hole is filled by ear-clipping (diagonals between adjacent patches
+first) unless its fill would span a gap in the data or lie on data that is
+meshed already (:func:`_hole_is_opening`); that decides, not the hole's size.
 """
 
 from __future__ import annotations
@@ -323,6 +324,20 @@ def _orientable(faces: np.ndarray) -> bool:
     return True
 
 
+#: A hole of the dual is an opening of the data when at least this share of
+#: its patches hold a point on a border of the data.  Measured here: holes
+#: along the bunny mesh's base openings 1.0, a false hole beside them 0.
+BORDER_SHARE = 0.5
+
+
+def _border_share(loop: np.ndarray, labels: np.ndarray, border) -> float:
+    """Share of the ``loop``'s patches with a point on a border of the data
+    (``border``: point ids ``(m,)`` -> ``(m,) bool``)."""
+    pts = np.flatnonzero(np.isin(labels, loop))
+    on = pts[border(pts)]
+    return float(np.isin(loop, labels[on]).mean())
+
+
 def _twisted_faces(faces: np.ndarray, votes: np.ndarray) -> np.ndarray:
     """Faces to drop so that the rest can be oriented: grow an orientation
     from the best-supported faces over shared edges; a face that meets
@@ -498,11 +513,15 @@ def build_dual(
     max_rounds: int = 40,
     max_hole: int = 400,
     tree=None,
+    border=None,
 ) -> Dual:
     """The dual complex of ``K`` patches: centroids ``(K, 3)``, patch normals
     ``(K, 3)``, PAT pairs ``(P, 2)``, the input ``points (n, 3)`` and their
     patch ``labels (n,)`` (to tell holes of the dual from openings of the data).  Raises RuntimeError if no
-    manifold dual can be made.  ``tree``: a ``cKDTree`` of ``points`` to reuse."""
+    manifold dual can be made.  ``tree``: a ``cKDTree`` of ``points`` to
+    reuse; ``border``: point ids ``(m,)`` -> ``(m,) bool``, on a border of the
+    data (:meth:`Surface.border`): a hole along the data's border is an
+    opening (:data:`BORDER_SHARE`), never filled."""
     from scipy.spatial import cKDTree
 
     if tree is None or tree.n != len(points):
@@ -595,11 +614,15 @@ def build_dual(
         for loop in loops:
             if len(loop) > max_hole or tuple(sorted(loop)) in kept_open:
                 continue
+            lp = np.array(loop)
+            if border is not None and _border_share(lp, labels, border) >= BORDER_SHARE:
+                kept_open.add(tuple(sorted(loop)))
+                openings.add(tuple(sorted(loop)))
+                continue
             tris = _fill_loop(loop, centroids, edge_set, pat_set)
             if tris is None:
                 kept_open.add(tuple(sorted(loop)))
                 continue
-            lp = np.array(loop)
             if _hole_is_opening(tris, lp, centroids, tree, labels, used):
                 kept_open.add(tuple(sorted(loop)))
                 openings.add(tuple(sorted(loop)))
