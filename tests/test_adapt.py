@@ -229,12 +229,17 @@ def test_bunny_k800_quality_improves_and_error_stays(bunny_points):
 
     r = estimate(bunny_points, 800)
     before, after = r.quality(before=True), r.quality()
-    # 93.1 % while a 13-patch hole in the bunny's base was filled; 92.0 %
-    # since it is kept open as the data's border (issue target: 95 %)
-    assert after["angles_45_75"] >= 0.915 and after["angles_45_75"] > before["angles_45_75"] + 0.1
-    # issue target 0.97: 0.969 with that hole open, 0.9704 with the sliver pass
-    assert after["mean_q"] >= 0.97
-    assert after["min_angle"] > before["min_angle"]
+    # issue target 95 %: 92.4 % before the fold-free fills and the valence
+    # flips of the dual, 93.7 % now (seeds 0-4: 93.7-94.8 %)
+    assert after["angles_45_75"] >= 0.93 and after["angles_45_75"] > before["angles_45_75"] + 0.1
+    # issue target 0.97: 0.9705 then, 0.9746 now
+    assert after["mean_q"] >= 0.972
+    # issue target 85 % (83.9 % before the valence flips, 86.1 % now)
+    assert after["valence6"] >= 0.85
+    # issue target 20 degrees: the fan mesh has 21.5 now, and the springs
+    # leave one triangle between two close junctions at 18.9 (seeds 1-4:
+    # 21.6-34.2), which the sliver pass cannot widen
+    assert after["min_angle"] >= 18.0
     h = r.angle_histograms
     assert h["before"].sum() == h["after"].sum() == 3 * len(r.faces)
     centre = lambda hist: (hist * (h["bins"][:-1] + 2.5)).sum() / hist.sum()  # noqa: E731

@@ -92,3 +92,40 @@ def test_zip_joins_two_loops_into_an_annulus(reverse):
     assert topo.is_cts and topo.boundary_loops == 2 and topo.euler == 0
     n = np.cross(*(c[np.array(tris)[:, j]] - c[np.array(tris)[:, 0]] for j in (1, 2)))
     assert (np.sign(n[:, 2]) == np.sign(n[0, 2])).all()
+
+
+def test_valence_flips_make_hexagons_on_pat_diagonals(bunny_points):
+    """Flipping dual edges to the other diagonal of a four-patch junction
+    (only where those two patches touch in the data) brings patch valences
+    to 6: bunny K = 800, seed 0, hexagonal patches 51.7 % -> about 60 %, the
+    same genus and border, every new dual edge a PAT pair."""
+    from topoest_cl import pipeline as P
+    from topoest_cl.adjacency import patch_adjacency
+    from topoest_cl.partition import partition
+    from topoest_cl.polyhedron import build_dual
+    from topoest_cl.subcluster import subcluster
+    from topoest_cl.topology import analyse, edges_of
+
+    prep = P._prepare(bunny_points, [800])
+    sp = prep.surface.points
+    part = partition(sp, 800, seed=0)
+    labels, _ = subcluster(part.labels, prep.surface.edges, min_size=10)
+    kk = int(labels.max()) + 1
+    cents, normals, _ = P._patch_geometry(sp, labels, kk)
+    pairs, _ = patch_adjacency(labels, prep.surface.edges, min_edges=1)
+    plain = build_dual(cents, normals, pairs, sp, labels, flip_valence=False)
+    flipped = build_dual(cents, normals, pairs, sp, labels)
+    assert flipped.stats["valence_flips"] > 20
+    ta, tb = analyse(cents, plain.faces), analyse(cents, flipped.faces)
+    # (an isolated patch is unreferenced in both; the pipeline merges it)
+    assert tb.non_manifold_edges == tb.non_manifold_vertices == tb.duplicate_faces == tb.degenerate_faces == 0 and tb.oriented
+    assert (tb.genus, tb.boundary_loops, tb.euler, tb.unreferenced_vertices) == (ta.genus, ta.boundary_loops, ta.euler, ta.unreferenced_vertices)
+    ea, eb = (edges_of(d.faces)[0] for d in (plain, flipped))
+    new = {tuple(x) for x in eb.tolist()} - {tuple(x) for x in ea.tolist()}
+    assert new and new <= {tuple(x) for x in np.sort(pairs, axis=1).tolist()}
+
+    def hexagons(faces):
+        deg = np.bincount(edges_of(faces)[0].reshape(-1), minlength=kk)
+        return (deg[deg > 0] == 6).mean()
+
+    assert hexagons(flipped.faces) > hexagons(plain.faces) + 0.05

@@ -482,6 +482,7 @@ def _mesh(
         "holes_filled": int(dual.stats.get("filled", 0)),
         "hinges_cut": int(dual.stats.get("hinges", 0)),
         "rejoin_faces": int(dual.stats.get("rejoined", 0)),
+        "valence_flips": int(dual.stats.get("valence_flips", 0)),
         "adapt_reverted_nodes": 0,
         "adapt_unfolded_faces": 0,
         "adapt_sliver_nodes": 0,

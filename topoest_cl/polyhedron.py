@@ -14,6 +14,9 @@ border, faces folded flat onto a better-supported neighbour, which can
 hinge a region on inside out) and checked, so that a failure is an error,
 never a bad mesh.  A large piece cut off by the repairs is joined to the
 rest again by a strip between the two border loops (:func:`_rejoin_cut_off`).
+Where four patches meet (the two opposite patches of a dual edge touch as
+well), the diagonal that brings their valences closer to 6 is taken
+(:func:`_valence_flips`).
 A hole along a border of the data is an opening (:data:`BORDER_SHARE`);
 another hole is filled by ear-clipping (diagonals between adjacent patches
 first) unless its fill would span a gap in the data or lie on data that is
@@ -504,6 +507,57 @@ def _rejoin_cut_off(faces: np.ndarray, drop: np.ndarray, centroids: np.ndarray, 
     return out
 
 
+def _valence_flips(faces: np.ndarray, centroids: np.ndarray, pat: set[tuple[int, int]], rounds: int = 8) -> tuple[np.ndarray, int]:
+    """Flip dual edges (a, c) between triangles (a, c, b) and (c, a, d) to
+    (b, d) where b and d are adjacent patches as well (four patches meet
+    there, so both diagonals represent the junction), the flip brings the
+    valences of a, b, c, d closer to 6 by at least 2, and the two new
+    triangles do not fold onto each other.  A patch's valence in the dual is
+    the corner count of its polygon, so this makes more hexagons.  Returns
+    the faces and the number of flips."""
+    faces = np.asarray(faces, np.int64).copy()
+    k = centroids.shape[0]
+    total = 0
+    for _ in range(rounds):
+        e, c, fe = edges_of(faces)
+        deg = np.bincount(e.reshape(-1), minlength=k)
+        _, ei, fa, fb, he = face_adjacency(faces)
+        ca, cb = he[:, 0] % 3, he[:, 1] % 3
+        a, cc = faces[fa, ca], faces[fa, (ca + 1) % 3]
+        b, d = faces[fa, (ca + 2) % 3], faces[fb, (cb + 2) % 3]
+        cand = (b != d) & (c[ei] == 2)
+        lo, hi = np.minimum(b, d), np.maximum(b, d)
+        cand &= np.fromiter(((x, y) in pat for x, y in zip(lo.tolist(), hi.tolist())), bool, len(lo))
+        edge_keys = set(map(tuple, e.tolist()))
+        cand &= np.fromiter(((x, y) not in edge_keys for x, y in zip(lo.tolist(), hi.tolist())), bool, len(lo))
+        dev = lambda v: np.abs(v - 6)  # noqa: E731
+        gain = dev(deg[a]) + dev(deg[cc]) + dev(deg[b]) + dev(deg[d]) - dev(deg[a] - 1) - dev(deg[cc] - 1) - dev(deg[b] + 1) - dev(deg[d] + 1)
+        cand &= (gain >= 2) & (deg[a] > 3) & (deg[cc] > 3)
+        if cand.any():
+            P = centroids[np.stack([b, d, a, cc], 1)[cand]]
+            ok = ~_folded(P[:, 0], P[:, 1], P[:, 2], P[:, 3])
+            idx = np.flatnonzero(cand)[ok]
+        else:
+            idx = np.zeros(0, np.int64)
+        if idx.size == 0:
+            break
+        # one flip per patch and round (valences change under each other)
+        idx = idx[np.argsort(-gain[idx], kind="stable")]
+        busy = np.zeros(k, bool)
+        take = []
+        for i in idx.tolist():
+            q = (a[i], cc[i], b[i], d[i])
+            if busy[list(q)].any():
+                continue
+            busy[list(q)] = True
+            take.append(i)
+        t = np.asarray(take, np.int64)
+        faces[fa[t]] = np.stack([a[t], b[t], d[t]], 1)
+        faces[fb[t]] = np.stack([cc[t], d[t], b[t]], 1)
+        total += t.size
+    return np.sort(faces, axis=1), total
+
+
 def build_dual(
     centroids: np.ndarray,
     normals: np.ndarray,
@@ -514,6 +568,7 @@ def build_dual(
     max_hole: int = 400,
     tree=None,
     border=None,
+    flip_valence: bool = True,
 ) -> Dual:
     """The dual complex of ``K`` patches: centroids ``(K, 3)``, patch normals
     ``(K, 3)``, PAT pairs ``(P, 2)``, the input ``points (n, 3)`` and their
@@ -645,6 +700,9 @@ def build_dual(
             break
     if faces.size == 0:
         raise RuntimeError("could not build a polyhedral model: no junctions survived")
+    if flip_valence:
+        faces, nflip = _valence_flips(faces, centroids, pat_set)
+        stats["valence_flips"] = nflip
     topo = analyse(np.asarray(centroids), faces)
     if topo.non_manifold_edges or topo.non_manifold_vertices or topo.duplicate_faces:
         raise RuntimeError(f"could not build a manifold polyhedral model ({', '.join(topo.problems())})")
