@@ -439,17 +439,14 @@ def _mesh(
         op = dual.opening
         by_opening[pairs[:, 0][op[pairs[:, 1]]]] = True
         by_opening[pairs[:, 1][op[pairs[:, 0]]]] = True
-    # a patch without a junction on an opening of the dual, or between two
-    # others (PAT degree 2) beside one, and on the data's border is a ragged edge of
+    # a patch without a junction on an opening of the dual, or between just
+    # two others (PAT degree 2), and on the data's border is a ragged edge of
     # open data: not refined at all (its points go to a neighbour, within a
-    # patch).  Without the degree bound a strip of bun000 (K = 1500, seed 2,
+    # patch).  Without these bounds a strip of bun000 (K = 1500, seed 2,
     # 3,125 points) was lost instead of refined
     on_rim = dual.opening if dual.opening is not None else np.zeros(kk, bool)
-    beside = on_rim.copy()
-    beside[pairs[:, 0][on_rim[pairs[:, 1]]]] = True
-    beside[pairs[:, 1][on_rim[pairs[:, 0]]]] = True
     deg = np.bincount(pairs.reshape(-1), minlength=kk)
-    ragged = _on_data_border(surface, labels, ~kept & beside & ((deg <= 2) | on_rim))
+    ragged = _on_data_border(surface, labels, ~kept & ((deg <= 2) | on_rim))
     coarse = _coarse_patches(part.labels, labels, kept | by_opening | ragged, surface.edges)
     if not kept.all():
         labels = _merge_unused(labels, kept, pairs, support)

@@ -525,14 +525,14 @@ def _valence_flips(faces: np.ndarray, centroids: np.ndarray, pat: set[tuple[int,
         ca, cb = he[:, 0] % 3, he[:, 1] % 3
         a, cc = faces[fa, ca], faces[fa, (ca + 1) % 3]
         b, d = faces[fa, (ca + 2) % 3], faces[fb, (cb + 2) % 3]
-        cand = (b != d) & (c[ei] == 2)
-        lo, hi = np.minimum(b, d), np.maximum(b, d)
-        cand &= np.fromiter(((x, y) in pat for x, y in zip(lo.tolist(), hi.tolist())), bool, len(lo))
-        edge_keys = set(map(tuple, e.tolist()))
-        cand &= np.fromiter(((x, y) not in edge_keys for x, y in zip(lo.tolist(), hi.tolist())), bool, len(lo))
         dev = lambda v: np.abs(v - 6)  # noqa: E731
         gain = dev(deg[a]) + dev(deg[cc]) + dev(deg[b]) + dev(deg[d]) - dev(deg[a] - 1) - dev(deg[cc] - 1) - dev(deg[b] + 1) - dev(deg[d] + 1)
-        cand &= (gain >= 2) & (deg[a] > 3) & (deg[cc] > 3)
+        cand = (b != d) & (c[ei] == 2) & (gain >= 2) & (deg[a] > 3) & (deg[cc] > 3)
+        # the set lookups only for the few that gain
+        ci = np.flatnonzero(cand)
+        lo, hi = np.minimum(b[ci], d[ci]).tolist(), np.maximum(b[ci], d[ci]).tolist()
+        edge_keys = set(map(tuple, e.tolist())) if ci.size else set()
+        cand[ci] = [(x, y) in pat and (x, y) not in edge_keys for x, y in zip(lo, hi)]
         if cand.any():
             P = centroids[np.stack([b, d, a, cc], 1)[cand]]
             ok = ~_folded(P[:, 0], P[:, 1], P[:, 2], P[:, 3])
