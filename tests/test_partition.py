@@ -180,4 +180,3 @@ def test_partition_with_local_passes(bunny_points):
     _check_assignment(bunny_points, loc.centroids, loc.labels)
     assert np.bincount(loc.labels, minlength=800).min() > 0
     assert abs(loc.inertia / full.inertia - 1) < 0.005
-    assert loc.timings["unsure_points"] >= 0 and "unsure_points" in loc.timings

@@ -139,35 +139,20 @@ class LocalAssigner:
         self._flag = np.empty(self.n_pad, np.int32)
         #: points re-assigned on the host in the last call
         self.unsure = 0
-
-    def tables(self, centroids: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Candidates ``(k, C) int32`` (-1 padded; the centroid itself first)
-        and the distance from each centroid to its nearest non-candidate ``(k,)``."""
-        from scipy.spatial import cKDTree
-
-        k = centroids.shape[0]
-        q = min(self.C + 1, k)
-        dd, nn = cKDTree(centroids).query(centroids, q)
-        dd, nn = dd.reshape(k, -1), nn.reshape(k, -1)
-        cand = np.full((k, self.C), -1, np.int32)
-        cand[:, : min(self.C, q)] = nn[:, : self.C]
-        radius = dd[:, self.C] if k > self.C else np.full(k, np.inf)
-        return cand, radius
+        self._tree = None  # the KD-tree of the last call's centroids, for the re-assignment
 
     def __call__(self, centroids: np.ndarray, labels: np.ndarray) -> np.ndarray:
         """centroids ``(k, 3)`` (scaled frame), current labels ``(n,)`` -> ``(n,) int32``."""
-        from scipy.spatial import cKDTree
-
         out, flag = self.raw(centroids, labels)
         idx = np.flatnonzero(flag)
         self.unsure = int(idx.size)
         if idx.size:
-            out[idx] = cKDTree(centroids).query(self._x64[idx])[1]
+            out[idx] = self._tree.query(self._x64[idx])[1]
         return out
 
     def raw(self, centroids: np.ndarray, labels: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """The kernel's best candidate ``(n,) int32`` and unsure flags ``(n,) bool``."""
-        cand, radius = self.tables(centroids)
+        self._tree, cand, radius = candidate_tables(centroids, self.C)
         c4 = np.empty((centroids.shape[0], 4), np.float32)
         c4[:, :3] = centroids
         c4[:, 3] = np.minimum(radius, np.finfo(np.float32).max)
@@ -182,21 +167,32 @@ class LocalAssigner:
         return self._out[: self.n].copy(), self._flag[: self.n] != 0
 
 
+def candidate_tables(centroids: np.ndarray, candidates: int = LOCAL_CANDIDATES) -> tuple[object, np.ndarray, np.ndarray]:
+    """KD-tree of ``centroids (k, 3)``, the ``candidates`` nearest centroids of
+    each ``(k, C) int32`` (itself first, -1 padded where k < C) and the
+    distance from each to its nearest non-candidate ``(k,)`` (inf if none)."""
+    from scipy.spatial import cKDTree
+
+    k, C = centroids.shape[0], int(candidates)
+    tree = cKDTree(centroids)
+    q = min(C + 1, k)
+    dd, nn = tree.query(centroids, q)
+    dd, nn = dd.reshape(k, -1), nn.reshape(k, -1)
+    cand = np.full((k, C), -1, np.int32)
+    cand[:, : min(C, q)] = nn[:, :C]
+    radius = dd[:, C] if k > C else np.full(k, np.inf)
+    return tree, cand, radius
+
+
 def assign_candidates_reference(points: np.ndarray, labels: np.ndarray, centroids: np.ndarray, candidates: int = LOCAL_CANDIDATES) -> tuple[np.ndarray, np.ndarray]:
     """NumPy float64 reference of ``kernels/assign_local.cl``: points ``(n, 3)``,
     current labels ``(n,)``, centroids ``(k, 3)`` -> best candidate ``(n,) int32``
     and the unsure flags ``(n,) bool`` (before the host's exact re-assignment)."""
-    from scipy.spatial import cKDTree
-
     x = np.asarray(points, np.float64)
     c = np.asarray(centroids, np.float64)
-    k, C = c.shape[0], int(candidates)
-    q = min(C + 1, k)
-    dd, nn = cKDTree(c).query(c, q)
-    dd, nn = dd.reshape(k, -1), nn.reshape(k, -1)
-    radius = dd[:, C] if k > C else np.full(k, np.inf)
-    cand = nn[:, :C][labels]
-    d = ((x[:, None, :] - c[cand]) ** 2).sum(axis=2)
+    _, cand_k, radius = candidate_tables(c, candidates)
+    cand = cand_k[labels]
+    d = np.where(cand >= 0, ((x[:, None, :] - c[np.maximum(cand, 0)]) ** 2).sum(axis=2), np.inf)
     best = np.argmin(d, axis=1)
     da = np.linalg.norm(x - c[labels], axis=1)
     unsure = ~(np.sqrt(d[np.arange(len(x)), best]) <= radius[labels] - da - 1e-5)

@@ -423,6 +423,13 @@ def _spurious_components(faces: np.ndarray, pairs: np.ndarray, k: int) -> np.nda
     return fcomp != best[piece]
 
 
+def _border_apex(faces: np.ndarray, e: np.ndarray, c: np.ndarray, fe: np.ndarray) -> dict[tuple[int, int], int]:
+    """Border edge (sorted pair) -> third vertex of the one triangle on it,
+    from :func:`edges_of`'s ``e``, ``c``, ``fe`` of ``faces``."""
+    fb, tb = np.nonzero(c[fe] == 1)
+    return dict(zip(map(tuple, e[fe[fb, tb]].tolist()), faces[fb, (tb + 2) % 3].tolist()))
+
+
 def _zip(a: list[int], b: list[int], centroids: np.ndarray) -> tuple[list[tuple[int, int, int]], float]:
     """A strip of ``len(a) + len(b)`` triangles joining two vertex-disjoint
     loops, from their closest pair, advancing each time on the loop whose
@@ -495,8 +502,7 @@ def _rejoin_cut_off(faces: np.ndarray, drop: np.ndarray, centroids: np.ndarray, 
         if ratio >= 2.0 or (new - loop_edges) & edge_set:
             continue
         # no strip triangle may fold over the triangle beyond its loop edge
-        fb, tb = np.nonzero(c_all[fe_all] == 1)
-        apex = dict(zip(map(tuple, e_all[fe_all[fb, tb]].tolist()), faces[fb, (tb + 2) % 3].tolist()))
+        apex = _border_apex(faces, e_all, c_all, fe_all)
         rows = [(x, y, t[(j + 2) % 3], apex[(min(x, y), max(x, y))]) for t in tris for j, (x, y) in enumerate(((t[0], t[1]), (t[1], t[2]), (t[2], t[0]))) if (min(x, y), max(x, y)) in apex]
         if rows:
             P = centroids[np.asarray(rows, np.int64)]
@@ -660,9 +666,7 @@ def build_dual(
         loops = _boundary_loops_list(faces)
         e, c, fe = edges_of(faces)
         edge_set = {tuple(x) for x in e.tolist()}
-        # third vertex of the one triangle on each border edge
-        fb, tb = np.nonzero(c[fe] == 1)
-        apex = dict(zip(map(tuple, e[fe[fb, tb]].tolist()), faces[fb, (tb + 2) % 3].tolist()))
+        apex = _border_apex(faces, e, c, fe)
         added = []
         used = np.zeros(k, bool)
         used[faces.reshape(-1)] = True
