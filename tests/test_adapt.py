@@ -153,11 +153,12 @@ def test_fold_kernels_match_numpy_reference(cl_device, fan_mesh):
 
 
 def test_sliver_pass_lifts_the_smallest_angles(bunny_points):
-    """The springs leave a few slivers (a node held by the fold guard, a patch
-    with many junctions); the sliver pass moves their nodes only where the
-    smallest angle around them grows.  Measured at K = 800, seed 0: 2
-    triangles under 20 degrees and a smallest angle of 0.4 without it, 1 and
-    18.6 with it (before hole fills avoided folds: 20 and 1.5, 3 and 17.2)."""
+    """The springs leave a few slivers (a node held by the fold guard, two
+    junctions close together on a sharp bend); the sliver pass moves their
+    nodes only where the smallest angle around them grows.  Measured at K =
+    800, seed 0: 2 triangles under 20 degrees and a smallest angle of 1.1
+    without it, none and 24.6 with it, one node moved (the pass that only
+    tried steps towards the neighbours' mean left 15.1 there)."""
     from topoest_cl.report import triangle_angles
     from topoest_cl.normals import point_normals
 
@@ -181,6 +182,28 @@ def test_kernel_and_reference_runs_agree(fan_mesh):
     a = adapt(v, f, surf, iterations=50)
     b = adapt(v, f, surf, iterations=50, use_kernel=False)
     assert np.abs(a.vertices - b.vertices).max() <= 1e-3 * np.ptp(v, axis=0).max()
+
+
+def test_rest_lengths_are_renewed_every_few_steps(fan_mesh):
+    """``rest_every`` steps recompute eqs. (11)-(12) from the current mesh:
+    the kernel (its rest buffer rewritten) and the reference agree, the
+    angles come out better than with the initial rest lengths, and a
+    renewal after the last step would change nothing (so ``rest_every`` at
+    or above ``iterations`` is the paper's fixed reference)."""
+    from topoest_cl.report import quality
+
+    v, f, surf = fan_mesh
+    a = adapt(v, f, surf, iterations=30, rest_every=5, sliver_deg=0)
+    b = adapt(v, f, surf, iterations=30, rest_every=5, sliver_deg=0, use_kernel=False)
+    assert np.abs(a.vertices - b.vertices).max() <= 1e-3 * np.ptp(v, axis=0).max()
+    fixed = adapt(v, f, surf, iterations=30, rest_every=0, sliver_deg=0)
+    once = adapt(v, f, surf, iterations=30, rest_every=30, sliver_deg=0)
+    np.testing.assert_array_equal(fixed.vertices, once.vertices)
+    assert not np.array_equal(fixed.vertices, a.vertices)
+    assert quality(a.vertices, f)["angles_45_75"] > quality(fixed.vertices, f)["angles_45_75"]
+    for bad in (-1, 2.5, True):
+        with pytest.raises(ValueError, match="rest_every"):
+            adapt(v, f, surf, rest_every=bad)
 
 
 def test_adaptation_converges_and_stays_on_the_surface(fan_mesh):
@@ -213,33 +236,34 @@ def test_border_nodes_slide_along_the_border():
     # chord of a zigzag border moves a node inward by a fraction of an edge
     rad0, rad1 = np.linalg.norm(w[border, :2], axis=1), np.linalg.norm(x[border, :2], axis=1)
     assert rad1.max() <= 1.0 + 1e-3 and np.abs(x[border, 2]).max() < 1e-3
-    assert abs(rad1.mean() - rad0.mean()) < 0.05 * edge and np.abs(rad1 - rad0).max() < 0.3 * edge
+    # (outward, towards the circle, a node may go further: measured 0.39 edge)
+    assert abs(rad1.mean() - rad0.mean()) < 0.05 * edge and (rad0 - rad1).max() < 0.3 * edge
     # same cyclic order around the circle
     a0, a1 = np.arctan2(w[border, 1], w[border, 0]), np.arctan2(x[border, 1], x[border, 0])
     np.testing.assert_array_equal(np.argsort(a0), np.argsort(a1))
     near = np.isin(r.faces, border).any(axis=1)
     # measured: 62.7 % of their angles in [45, 75] before, 71.8 % with the
-    # border held fixed, 84.4 % sliding
+    # border held fixed, 85.6 % sliding, 89.8 % with the rest lengths renewed
     assert quality(x, r.faces[near])["angles_45_75"] > 0.8
     assert not np.array_equal(x, w)
 
 
-def test_bunny_k800_quality_improves_and_error_stays(bunny_points):
+@pytest.mark.parametrize("seed", [0, 4])
+def test_bunny_k800_quality_improves_and_error_stays(bunny_points, seed):
+    """The issue's targets on the bunny points at K = 800, 50 iterations.
+    Measured, seeds 0-4: 96.7-97.4 % of angles in [45, 75], smallest angle
+    24.4-33.7, mean Q 0.982-0.985, valence 6 86.2-87.6 %, mean distance
+    0.91-0.95 of the fan mesh's.  Before the rest lengths were renewed
+    every 10 steps: 93.7-94.8 % and mean Q 0.975; seed 4 had a 15-sided
+    hole-fill patch (a 7.6 degree angle) before fill diagonals were flipped."""
     import open3d as o3d
 
-    r = estimate(bunny_points, 800)
+    r = estimate(bunny_points, 800, seed=seed)
     before, after = r.quality(before=True), r.quality()
-    # issue target 95 %: 92.4 % before the fold-free fills and the valence
-    # flips of the dual, 93.7 % now (seeds 0-4: 93.7-94.8 %)
-    assert after["angles_45_75"] >= 0.93 and after["angles_45_75"] > before["angles_45_75"] + 0.1
-    # issue target 0.97: 0.9705 then, 0.9746 now
-    assert after["mean_q"] >= 0.972
-    # issue target 85 % (83.9 % before the valence flips, 86.1 % now)
+    assert after["angles_45_75"] >= 0.95 and after["angles_45_75"] > before["angles_45_75"] + 0.1
+    assert after["mean_q"] >= 0.97
     assert after["valence6"] >= 0.85
-    # issue target 20 degrees: the fan mesh has 21.5 now, and the springs
-    # leave one triangle between two close junctions at 18.9 (seeds 1-4:
-    # 21.6-34.2), which the sliver pass cannot widen
-    assert after["min_angle"] >= 18.0
+    assert after["min_angle"] >= 20.0
     h = r.angle_histograms
     assert h["before"].sum() == h["after"].sum() == 3 * len(r.faces)
     centre = lambda hist: (hist * (h["bins"][:-1] + 2.5)).sum() / hist.sum()  # noqa: E731

@@ -98,7 +98,7 @@ def test_valence_flips_make_hexagons_on_pat_diagonals(bunny_points):
     """Flipping dual edges to the other diagonal of a four-patch junction
     (only where those two patches touch in the data) brings patch valences
     to 6: bunny K = 800, seed 0, hexagonal patches 51.7 % -> about 60 %, the
-    same genus and border, every new dual edge a PAT pair."""
+    same genus and border, every new dual edge a PAT pair or inside a hole fill."""
     from topoest_cl import pipeline as P
     from topoest_cl.adjacency import patch_adjacency
     from topoest_cl.partition import partition
@@ -122,7 +122,13 @@ def test_valence_flips_make_hexagons_on_pat_diagonals(bunny_points):
     assert (tb.genus, tb.boundary_loops, tb.euler, tb.unreferenced_vertices) == (ta.genus, ta.boundary_loops, ta.euler, ta.unreferenced_vertices)
     ea, eb = (edges_of(d.faces)[0] for d in (plain, flipped))
     new = {tuple(x) for x in eb.tolist()} - {tuple(x) for x in ea.tolist()}
-    assert new and new <= {tuple(x) for x in np.sort(pairs, axis=1).tolist()}
+    pat = {tuple(x) for x in np.sort(pairs, axis=1).tolist()}
+    # a new dual edge joins adjacent patches, or lies inside a hole fill
+    # (both its triangles fill faces: no data decides that diagonal)
+    fill = flipped.faces[flipped.votes == 0]
+    in_fill = {tuple(x) for t in np.sort(fill, axis=1).tolist() for x in ((t[0], t[1]), (t[1], t[2]), (t[0], t[2]))}
+    assert new and new <= pat | in_fill and new & pat
+    assert all(sum(set(e) <= set(t) for t in fill.tolist()) == 2 for e in new - pat)
 
     def hexagons(faces):
         deg = np.bincount(edges_of(faces)[0].reshape(-1), minlength=kk)

@@ -16,10 +16,16 @@ point on it (open3d), on the host.
 Sign convention: eq. (7) reads f - gamma v - g with g = sum_j s_ij; we take
 the internal force as +sum_j s_ij (a stretched spring pulls its ends
 together), which is the physically meaningful reading and the one that
-converges.  Rest lengths are computed once, from the mesh at the start of
-adaptation, and not recomputed: the reference mesh (§V) is defined by the
-initial triangle areas, and a fixed target gives one equilibrium to converge
-to instead of a drifting one.  Border nodes move along the border only:
+converges.  Rest lengths are computed from the mesh at the start of
+adaptation and recomputed from the current mesh every ``rest_every`` (10)
+steps: the reference mesh (§V) made from the fan mesh's areas keeps its
+uneven areas (a large fan triangle beside a small one), and an edge
+between them has no length that suits both; renewing it lets the areas
+even out (bunny points, K = 800, seeds 0-4: 93.7-94.8 % of angles in
+[45, 75] with the initial rest lengths, 96.7-97.4 % renewed, the mean
+distance to the data unchanged).  Within each 10 steps the target is
+fixed, so the springs converge towards one equilibrium at a time.
+Border nodes move along the border only:
 the force on them is projected onto the direction between their two border
 neighbours (then re-projected onto the surface), so the border keeps its
 place while its triangles improve; where the border turns by more than
@@ -29,7 +35,7 @@ first (:func:`_untangle`); a step that would turn a triangle over, or
 against its nodes' surface normals, is undone for that triangle's nodes.
 After the last step a sliver pass (:func:`_relax_slivers`, ``sliver_deg``;
 0 turns it off) moves the nodes of triangles with an angle under 20 degrees
-towards their neighbours' mean where that widens their smallest angle.
+within their tangent plane where that widens the smallest angle around them.
 """
 
 from __future__ import annotations
@@ -161,6 +167,10 @@ class SpringKernel:
     def set_lines(self, line: np.ndarray) -> None:
         """Border constraints ``(V, 4)``, see :func:`border_lines`."""
         self.dev.write(self.line, np.ascontiguousarray(line, np.float32))
+
+    def set_rest(self, rest: np.ndarray) -> None:
+        """Rest lengths per CSR slot."""
+        self.dev.write(self.rest, np.ascontiguousarray(rest, np.float32))
 
     def set_velocity(self, v: np.ndarray) -> None:
         self.dev.write(self.v, self._f4(v))
@@ -435,68 +445,106 @@ class _DeviceSteps:
         return self.positions(), disp.reshape(self.iterations, self.n).max(axis=1).astype(np.float64), int(stop.sum())
 
 
-def _relax_slivers(x, f, onrm, ref, indptr, nbr, on_border, project, target: float, rounds: int = 10):
+def _min_angles(p: np.ndarray) -> np.ndarray:
+    """Smallest interior angle (degrees) of triangles ``p (..., 3, 3)``."""
+    out = None
+    for i in range(3):
+        u = p[..., (i + 1) % 3, :] - p[..., i, :]
+        w = p[..., (i + 2) % 3, :] - p[..., i, :]
+        a = np.degrees(np.arctan2(np.linalg.norm(np.cross(u, w), axis=-1), (u * w).sum(axis=-1)))
+        out = a if out is None else np.minimum(out, a)
+    return out
+
+
+#: Candidate moves of the sliver pass: fractions of the step to the
+#: neighbours' mean, and rings of tangent directions (fractions of the
+#: node's mean edge length).
+SLIVER_MEAN_STEPS = (1.0, 0.5, 0.25)
+SLIVER_RADII = (0.1, 0.2, 0.35)
+SLIVER_DIRECTIONS = 8
+
+
+def _relax_slivers(x, f, onrm, ref, indptr, nbr, on_border, project, target: float, rounds: int = 20):
     """Nodes of triangles with an angle below ``target`` degrees (left by the
-    springs: a node stopped by the fold guard, a patch with many junctions)
-    move to the mean of their neighbours in their tangent plane and back
-    onto the surface; a move is kept only where the smallest angle around
-    the node grows and no triangle turns over.  Only the few triangles
-    around such nodes are evaluated.  Returns positions and the number of
-    nodes moved."""
+    springs: a node stopped by the fold guard, two junctions close together
+    on a sharp bend) each try a few moves in their tangent plane (towards
+    their neighbours' mean, and small steps in 8 directions), projected
+    back onto the surface, and take the one that makes the smallest angle
+    around them largest; a move is made only where that angle grows and no
+    triangle turns over, and per round only by nodes no two of which share
+    a triangle.  Only the triangles around such nodes are evaluated.
+    Returns positions and the number of nodes moved."""
     x, onrm = x.copy(), onrm.copy()
-    moved_any = np.zeros(len(x), bool)
+    n = len(x)
+    moved_any = np.zeros(n, bool)
     ang = triangle_angles(x, f).min(axis=1)
+    corners = f.reshape(-1)
+    order = np.argsort(corners, kind="stable")
+    vf_ptr = np.r_[0, np.cumsum(np.bincount(corners, minlength=n))]
+    deg = np.diff(indptr)
+    own = np.repeat(np.arange(n), deg)
+    mean_edge = np.bincount(own, weights=np.linalg.norm(x[nbr] - x[own], axis=1), minlength=n) / np.maximum(deg, 1)
+    th = np.linspace(0.0, 2.0 * np.pi, SLIVER_DIRECTIONS, endpoint=False)
     for _ in range(rounds):
         bad = ang < target
         if not bad.any():
             break
-        move = np.zeros(len(x), bool)
+        move = np.zeros(n, bool)
         move[f[bad].reshape(-1)] = True
         move &= ~on_border
         ids = np.flatnonzero(move)
         if ids.size == 0:
             break
-        loc = np.flatnonzero(move[f].any(axis=1))  # triangles around the moving nodes
-        fl = f[loc]
+        # (node, triangle around it) pairs, grouped by node
+        cnt = vf_ptr[ids + 1] - vf_ptr[ids]
+        start = np.r_[0, np.cumsum(cnt)[:-1]]
+        slot = np.repeat(vf_ptr[ids] - start, cnt) + np.arange(cnt.sum())
+        owner = np.repeat(np.arange(ids.size), cnt)
+        pf, pc = order[slot] // 3, order[slot] % 3
+        w0 = np.minimum.reduceat(ang[pf], start)
+        nrm = onrm[ids]
+        t1 = np.cross(nrm, np.where(np.abs(nrm[:, :1]) < 0.9, [[1.0, 0.0, 0.0]], [[0.0, 1.0, 0.0]]))
+        t1 /= np.linalg.norm(t1, axis=1, keepdims=True)
+        t2 = np.cross(nrm, t1)
         step = _tangent_step(x, onrm, ids, indptr, nbr)
-
-        def local_angles(xx, nn):
-            a = triangle_angles(xx, fl).min(axis=1)
-            fn = _face_normals(xx, fl)
-            a[((fn * ref[loc]).sum(axis=1) <= 0) | _against(fn, fl, nn)] = -1.0
-            return a
-
-        def worst(a):
-            w = np.full(len(x), 180.0)
-            np.minimum.at(w, fl.reshape(-1), np.repeat(a, 3))
-            return w[ids]
-
-        w0 = worst(ang[loc])
-        # the full step to the mean, else a half or a quarter of it
-        for alpha in (1.0, 0.5, 0.25):
-            p, n = project(x[ids] + alpha * step)
-            n = n * np.where((n * onrm[ids]).sum(axis=1) < 0, -1.0, 1.0)[:, None]
-            keep = np.ones(ids.size, bool)
-            # moves that help alone can hurt together: drop the nodes that lose
-            for _ in range(5):
-                xk, ok = x.copy(), onrm.copy()
-                xk[ids[keep]], ok[ids[keep]] = p[keep], n[keep]
-                ak = local_angles(xk, ok)
-                lose = keep & (worst(ak) <= w0)
-                if not lose.any():
-                    break
-                keep &= ~lose
-                if not keep.any():
-                    break
-            else:
-                keep[:] = False
-            if keep.any():
-                break
+        h = mean_edge[ids, None]
+        cand = [a * step for a in SLIVER_MEAN_STEPS]
+        cand += [r * h * (np.cos(t) * t1 + np.sin(t) * t2) for r in SLIVER_RADII for t in th]
+        q = x[ids][None] + np.stack(cand)  # (C, N, 3)
+        pq, nq = project(q.reshape(-1, 3))
+        pq, nq = pq.reshape(q.shape), nq.reshape(q.shape)
+        nq *= np.where((nq * nrm[None]).sum(axis=2) < 0, -1.0, 1.0)[..., None]
+        # each candidate's triangles, the moving corner replaced
+        rows = np.arange(pf.size)
+        tri = np.broadcast_to(x[f[pf]], (len(cand),) + (pf.size, 3, 3)).copy()
+        tri[:, rows, pc] = pq[:, owner]
+        nsum = np.broadcast_to(onrm[f[pf]], tri.shape).copy()
+        nsum[:, rows, pc] = nq[:, owner]
+        u, w = tri[..., 1, :] - tri[..., 0, :], tri[..., 2, :] - tri[..., 0, :]
+        fn = np.cross(u, w)
+        score = _min_angles(tri)
+        score[((fn * ref[pf][None]).sum(axis=2) <= 0) | ((fn * nsum.sum(axis=2)).sum(axis=2) <= 0)] = -1.0
+        score = np.minimum.reduceat(score, start, axis=1)  # (C, N)
+        best = score.argmax(axis=0)
+        keep = score[best, np.arange(ids.size)] > w0
+        p, nn = pq[best, np.arange(ids.size)], nq[best, np.arange(ids.size)]
+        # an independent set of the improving nodes moves (no triangle has
+        # two of them, so each one's score is exact): the lowest angle first
+        prio = np.where(keep, 360.0 - w0 + 1e-9 * np.arange(ids.size), -1.0)
+        pn = np.full(n, -1.0)
+        pn[ids] = prio
+        nb_max = np.full(ids.size, -1.0)
+        cnt_n = deg[ids]
+        slot_n = np.repeat(indptr[ids] - np.r_[0, np.cumsum(cnt_n)[:-1]], cnt_n) + np.arange(cnt_n.sum())
+        np.maximum.at(nb_max, np.repeat(np.arange(ids.size), cnt_n), pn[nbr[slot_n]])
+        keep &= prio > nb_max
         if not keep.any():
             break
-        x, onrm = xk, ok
-        ang[loc] = np.maximum(ak, 0.0)
-        moved_any[ids[keep]] = True
+        sel = ids[keep]
+        x[sel], onrm[sel] = p[keep], nn[keep]
+        loc = np.unique(pf[keep[owner]])
+        ang[loc] = triangle_angles(x, f[loc]).min(axis=1)
+        moved_any[sel] = True
     return x, int(moved_any.sum())
 
 
@@ -514,15 +562,19 @@ def adapt(
     use_kernel: bool = True,
     refresh_every: int = 10,
     sliver_deg: float = 20.0,
+    rest_every: int = 10,
 ) -> AdaptResult:
     """Adapt a triangle mesh (vertices ``(V, 3)``, faces ``(T, 3)``) on
     ``surface`` (a :mod:`surface` object: ``project_with_normals``) for
-    ``iterations`` steps; ``use_kernel=False`` runs the NumPy reference."""
+    ``iterations`` steps; ``use_kernel=False`` runs the NumPy reference.
+    ``rest_every``: rest lengths are recomputed (eqs. 11-12) from the
+    current mesh every so many steps; 0 keeps the initial ones."""
     for name, val in (("m", m), ("gamma", gamma), ("c", c), ("dt", dt)):
         if not np.isfinite(val) or val < 0 or (name in ("m", "dt") and val == 0):
             raise ValueError(f"{name} must be a positive number, got {val}")
-    if isinstance(iterations, bool) or int(iterations) != iterations or iterations < 0:
-        raise ValueError(f"iterations must be a non-negative integer, got {iterations}")
+    for name, val in (("iterations", iterations), ("rest_every", rest_every)):
+        if isinstance(val, bool) or int(val) != val or val < 0:
+            raise ValueError(f"{name} must be a non-negative integer, got {val}")
     t0 = time.perf_counter()
     f = np.asarray(faces, np.int64)
     x0 = np.asarray(vertices, np.float64)
@@ -536,7 +588,9 @@ def adapt(
     line = border_lines(x, border_edges)
     fixed = (line[:, 3] > 0.5) & ~line[:, :3].any(axis=1)  # border corners
     on_border = line[:, 3] > 0.5
-    indptr, nbr, rest_slot = csr_adjacency(len(x), e, rest)
+    indptr, nbr, slot_edge = csr_adjacency(len(x), e, np.arange(len(e), dtype=np.float64))
+    slot_edge = slot_edge.astype(np.int64)
+    rest_slot = rest[slot_edge]
 
     hint = None
 
@@ -635,6 +689,12 @@ def adapt(
             line[fixed, :3] = 0.0
             if kern is not None:
                 kern.set_lines(line)
+        if rest_every and (it + 1) % rest_every == 0 and it + 1 < iterations:
+            if steps is not None:
+                x = steps.positions()
+            rest_slot = rest_lengths(x, f, eof)[1][slot_edge]
+            if kern is not None:
+                kern.set_rest(rest_slot)
         pb.update(1)
     if steps is not None:
         x, disp, reverted = steps.finish()

@@ -513,10 +513,13 @@ def _rejoin_cut_off(faces: np.ndarray, drop: np.ndarray, centroids: np.ndarray, 
     return out
 
 
-def _valence_flips(faces: np.ndarray, centroids: np.ndarray, pat: set[tuple[int, int]], rounds: int = 8) -> tuple[np.ndarray, int]:
+def _valence_flips(
+    faces: np.ndarray, centroids: np.ndarray, pat: set[tuple[int, int]], free: np.ndarray | None = None, rounds: int = 8
+) -> tuple[np.ndarray, int]:
     """Flip dual edges (a, c) between triangles (a, c, b) and (c, a, d) to
     (b, d) where b and d are adjacent patches as well (four patches meet
-    there, so both diagonals represent the junction), the flip brings the
+    there, so both diagonals represent the junction) or both triangles are
+    ``free`` (``(T,) bool``: hole fills, which no data decides), the flip brings the
     valences of a, b, c, d closer to 6 by at least 2, and the two new
     triangles do not fold onto each other.  A patch's valence in the dual is
     the corner count of its polygon, so this makes more hexagons.  Returns
@@ -538,7 +541,8 @@ def _valence_flips(faces: np.ndarray, centroids: np.ndarray, pat: set[tuple[int,
         ci = np.flatnonzero(cand)
         lo, hi = np.minimum(b[ci], d[ci]).tolist(), np.maximum(b[ci], d[ci]).tolist()
         edge_keys = set(map(tuple, e.tolist())) if ci.size else set()
-        cand[ci] = [(x, y) in pat and (x, y) not in edge_keys for x, y in zip(lo, hi)]
+        both_free = (free[fa[ci]] & free[fb[ci]]).tolist() if free is not None else [False] * ci.size
+        cand[ci] = [((x, y) in pat or fr) and (x, y) not in edge_keys for x, y, fr in zip(lo, hi, both_free)]
         if cand.any():
             P = centroids[np.stack([b, d, a, cc], 1)[cand]]
             ok = ~_folded(P[:, 0], P[:, 1], P[:, 2], P[:, 3])
@@ -705,7 +709,7 @@ def build_dual(
     if faces.size == 0:
         raise RuntimeError("could not build a polyhedral model: no junctions survived")
     if flip_valence:
-        faces, nflip = _valence_flips(faces, centroids, pat_set)
+        faces, nflip = _valence_flips(faces, centroids, pat_set, free=fvotes == 0)
         stats["valence_flips"] = nflip
     topo = analyse(np.asarray(centroids), faces)
     if topo.non_manifold_edges or topo.non_manifold_vertices or topo.duplicate_faces:
