@@ -4,8 +4,20 @@
 // normal at the start of adaptation), or against the summed oriented surface
 // normals of its nodes unless it already pointed against them before the
 // step (was).  against receives the second test alone, the next step's was.
+// A step that leaves a triangle's quality Q = 2 sqrt(3) |n| / sum l^2 below
+// q_min and lower than before it (x_prev) counts as a fold too: it is
+// collapsing, and a collapsed triangle has no normal to check.
+
+inline float tri_quality(const float3 a, const float3 b, const float3 c)
+{
+    const float3 u = b - a, w = c - a, z = c - b;
+    const float l2 = dot(u, u) + dot(w, w) + dot(z, z);
+    return l2 > 0.0f ? 3.4641016f * length(cross(u, w)) / l2 : 0.0f;
+}
 
 __kernel void fold_check(__global const float4 *restrict x,
+                         __global const float4 *restrict x_prev,
+                         const float q_min,
                          __global const float4 *restrict nrm,
                          __global const int *restrict faces,
                          __global const float4 *restrict ref,
@@ -23,7 +35,9 @@ __kernel void fold_check(__global const float4 *restrict x,
     const float3 s = nrm[a].xyz + nrm[b].xyz + nrm[c].xyz;
     const uchar ag = dot(fn, s) <= 0.0f;
     against[j] = ag;
-    fold[j] = (dot(fn, ref[j].xyz) <= 0.0f) || (ag && !was[j]);
+    const float q = tri_quality(xa, x[b].xyz, x[c].xyz);
+    const uchar collapse = q < q_min && q < tri_quality(x_prev[a].xyz, x_prev[b].xyz, x_prev[c].xyz);
+    fold[j] = (dot(fn, ref[j].xyz) <= 0.0f) || (ag && !was[j]) || collapse;
 }
 
 // Undo the step for every node of a folded triangle: one work-item per node,

@@ -108,7 +108,17 @@ def test_fold_kernels_match_numpy_reference(cl_device, fan_mesh):
     nrm = v * np.where(rng.random(len(v)) < 0.02, -1.0, 1.0)[:, None]
     ref = _face_normals(v, f)
     was = rng.random(len(f)) < 0.1
-    fold_r, against_r = fold_check_reference(x, nrm, f, ref, was)
+    # the step's start: a few faces squeezed flatter than they end (a
+    # collapse only where Q drops below Q_MIN during the step)
+    from topoest_cl.adapt import Q_MIN, _quality
+
+    x0 = x.copy()
+    squeeze = rng.choice(len(f), 40, replace=False)
+    x[f[squeeze, 0]] = 0.5 * (x[f[squeeze, 1]] + x[f[squeeze, 2]]) + 0.01 * (x[f[squeeze, 0]] - x[f[squeeze, 1]])
+    fold_r, against_r = fold_check_reference(x, nrm, f, ref, was, x0)
+    collapse = (_quality(x, f) < Q_MIN) & (_quality(x, f) < _quality(x0, f))
+    assert collapse.sum() >= 20 and fold_r[collapse].all()
+    assert not np.array_equal(fold_r, fold_check_reference(x, nrm, f, ref, was)[0])
     assert 0 < fold_r.sum() < len(f) // 2 and against_r.any()
     n, t = len(v), len(f)
     fk, rk = cl_device.kernel("folds", "fold_check"), cl_device.kernel("folds", "revert_nodes")
@@ -117,7 +127,8 @@ def test_fold_kernels_match_numpy_reference(cl_device, fan_mesh):
     refb, wasb = cl_device.to_device(SpringKernel._f4(ref)), cl_device.to_device(was.astype(np.uint8))
     foldb, agb = cl_device.empty(t), cl_device.empty(t)
     ls = cl_device.local_size("fold_check")
-    cl_device.run(fk, "fold_check", -(-t // ls) * ls, xb, nb, fb, refb, wasb, np.int32(t), foldb, agb)
+    x0b = cl_device.to_device(SpringKernel._f4(x0))
+    cl_device.run(fk, "fold_check", -(-t // ls) * ls, xb, x0b, np.float32(Q_MIN), nb, fb, refb, wasb, np.int32(t), foldb, agb)
     fold_k = cl_device.read(foldb, np.empty(t, np.uint8)).astype(bool)
     ag_k = cl_device.read(agb, np.empty(t, np.uint8)).astype(bool)
     np.testing.assert_array_equal(fold_k, fold_r)
@@ -279,32 +290,34 @@ def test_bunny_k800_quality_improves_and_error_stays(bunny_points, seed):
 
 
 @pytest.mark.parametrize(
-    "name,k", [("rocker-arm.obj", 200), ("rocker-arm.obj", 800), ("rocker-arm.obj", 1000), ("fandisk.obj", 400), ("stanford-bunny.obj", 800)]
+    "name,k,seed",
+    [("rocker-arm.obj", 200, 0), ("rocker-arm.obj", 800, 0), ("rocker-arm.obj", 1000, 0), ("rocker-arm.obj", 1000, 1),
+     ("fandisk.obj", 400, 0), ("fandisk.obj", 400, 2), ("stanford-bunny.obj", 800, 0)],
 )
 @pytest.mark.parametrize("mode", ["points", "mesh"])
-def test_no_face_points_against_the_surface(name, k, mode):
-    """After adaptation (almost) no face normal points against the input
-    mesh's normal at its centroid and at its three corners.  The fan mesh
-    had up to 19 fully inverted faces on the bunny mesh and 15 on the rocker
-    arm points; they are unfolded before the springs run, each node moving
-    at most half an edge (so that thin parts keep their shape), and hole
-    fills take ears that do not fold first.  Measured at seeds 0-2 on these
-    inputs: at most 1 face (the rocker arm points at K = 800 had 7, 14 and
-    22 before the fold-free fills), except the rocker arm points at K =
-    1000, seed 0: 4 faces (646 while its top was hinged on inside out)."""
+def test_no_face_points_against_the_surface(name, k, seed, mode):
+    """After adaptation no face normal points against the input mesh's
+    normal at its centroid and at its three corners.  The fan mesh had up
+    to 19 fully inverted faces on the bunny mesh and 15 on the rocker arm
+    points; they are unfolded before the springs run (each node moving at
+    most half an edge, so that thin parts keep their shape), hole fills
+    take ears that do not fold first, and a face the unfolding cannot turn
+    is turned by the sliver pass (the rocker arm mesh at K = 1000, seed 1,
+    and the fandisk points at K = 400, seed 2, had one each).  Measured at
+    seeds 0-2 on all these inputs: none."""
     from topoest_cl.normals import mesh_normals
     from topoest_cl.surface import MeshSurface
 
     v, f = io.read_mesh(data_file(name))
     truth = MeshSurface(v, f, mesh_normals(v, f))
-    r = estimate(v if mode == "points" else (v, f), k)
+    r = estimate(v if mode == "points" else (v, f), k, seed=seed)
     x, t = r.vertices, r.faces
     n = np.cross(x[t[:, 1]] - x[t[:, 0]], x[t[:, 2]] - x[t[:, 0]])
     probes = [x[t].mean(axis=1)] + [x[t[:, j]] for j in range(3)]
     d = np.stack([(n * truth.project_with_normals(p)[1]).sum(axis=1) for p in probes])
     if (d[0] < 0).sum() > len(t) / 2:  # an open surface may come out the other way round
         d = -d
-    assert (d < 0).all(axis=0).sum() <= (4 if (name, k, mode) == ("rocker-arm.obj", 1000, "points") else 1)
+    assert (d < 0).all(axis=0).sum() == 0
     # at centroids only: a coarse face across a sharp crease or a thin rim may
     # read the far side (measured: up to 7 of 1,200 on the rocker arm at K = 200)
     assert (d[0] < 0).mean() < 0.01

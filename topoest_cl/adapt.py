@@ -291,7 +291,7 @@ def _undo_folds(x, nrm, xn, nn, f, ref, was):
     stopped ``(V,) bool``."""
     stopped = np.zeros(len(x), bool)
     for _ in range(8):  # undoing a node can fold a neighbouring face: repeat
-        fold, against = fold_check_reference(xn, nn, f, ref, was)
+        fold, against = fold_check_reference(xn, nn, f, ref, was, x)
         if not fold.any():
             return xn, nn, against, stopped
         bad = unique1d(f[fold])
@@ -315,11 +315,30 @@ def project_nodes_reference(q, fit, x_prev, n_prev, fixed):
     return p, n, np.linalg.norm(p - x_prev, axis=1)
 
 
-def fold_check_reference(x, nrm, f, ref, was):
-    """NumPy reference of ``fold_check``: ``fold`` and ``against`` ``(T,) bool``."""
+#: A step that leaves a triangle's Q (4 sqrt(3) A / sum l^2) below this,
+#: and lower than before the step, is undone like a fold (about a 3 degree
+#: angle; measured: the rocker arm mesh at K = 1000, seed 1, had a face
+#: squeezed to 178 degrees on a crease).
+Q_MIN = 0.1
+
+
+def _quality(x: np.ndarray, f: np.ndarray) -> np.ndarray:
+    p = x[f]
+    l2 = ((p[:, 1] - p[:, 0]) ** 2).sum(1) + ((p[:, 2] - p[:, 1]) ** 2).sum(1) + ((p[:, 0] - p[:, 2]) ** 2).sum(1)
+    fn = np.linalg.norm(_face_normals(x, f), axis=1)
+    return np.where(l2 > 0, 2.0 * np.sqrt(3.0) * fn / np.where(l2 > 0, l2, 1.0), 0.0)
+
+
+def fold_check_reference(x, nrm, f, ref, was, x_prev=None, q_min: float = Q_MIN):
+    """NumPy reference of ``fold_check``: ``fold`` and ``against`` ``(T,) bool``;
+    ``x_prev``: positions before the step (None: no collapse test)."""
     fn = _face_normals(x, f)
     against = _against(fn, f, nrm)
-    return ((fn * ref).sum(axis=1) <= 0) | (against & ~was.astype(bool)), against
+    fold = ((fn * ref).sum(axis=1) <= 0) | (against & ~was.astype(bool))
+    if x_prev is not None:
+        q = _quality(x, f)
+        fold |= (q < q_min) & (q < _quality(x_prev, f))
+    return fold, against
 
 
 class _DeviceSteps:
@@ -385,7 +404,7 @@ class _DeviceSteps:
 
     def _check_and_undo(self, a: int, b: int, off: int, read: bool) -> bool:
         dev = self.dev
-        dev.run(self.fk, "fold_check", self.items_f, self.xb[b], self.nb[b], self.faces, self.ref, self.wb[a],
+        dev.run(self.fk, "fold_check", self.items_f, self.xb[b], self.xb[a], np.float32(Q_MIN), self.nb[b], self.faces, self.ref, self.wb[a],
                 np.int32(self.t), self.foldb, self.wb[b])
         if read and not dev.read(self.foldb, self._fold).any():
             return False
@@ -464,7 +483,7 @@ SLIVER_RADII = (0.1, 0.2, 0.35)
 SLIVER_DIRECTIONS = 8
 
 
-def _relax_slivers(x, f, onrm, ref, indptr, nbr, on_border, project, target: float, rounds: int = 20):
+def _relax_slivers(x, f, onrm, ref, indptr, nbr, on_border, project, target: float, stuck=None, rounds: int = 20):
     """Nodes of triangles with an angle below ``target`` degrees (left by the
     springs: a node stopped by the fold guard, two junctions close together
     on a sharp bend) each try a few moves in their tangent plane (towards
@@ -472,12 +491,17 @@ def _relax_slivers(x, f, onrm, ref, indptr, nbr, on_border, project, target: flo
     back onto the surface, and take the one that makes the smallest angle
     around them largest; a move is made only where that angle grows and no
     triangle turns over, and per round only by nodes no two of which share
-    a triangle.  Only the triangles around such nodes are evaluated.
-    Returns positions and the number of nodes moved."""
+    a triangle.  Faces ``stuck`` ``(T,) bool`` against the surface (the
+    unfolding could not turn them) count as the worst slivers, so a move
+    that turns them is taken.  Only the triangles around such nodes are evaluated.
+    Returns positions, the number of nodes moved and of faces turned over."""
     x, onrm = x.copy(), onrm.copy()
     n = len(x)
     moved_any = np.zeros(n, bool)
-    ang = triangle_angles(x, f).min(axis=1)
+    # faces still against the surface (the unfolding could not turn them)
+    # count as the worst slivers; the orientation reference holds for the others
+    folded0 = _against(_face_normals(x, f), f, onrm) & (stuck if stuck is not None else True)
+    ang = np.where(folded0, -1.0, triangle_angles(x, f).min(axis=1))
     corners = f.reshape(-1)
     order = np.argsort(corners, kind="stable")
     vf_ptr = np.r_[0, np.cumsum(np.bincount(corners, minlength=n))]
@@ -523,7 +547,7 @@ def _relax_slivers(x, f, onrm, ref, indptr, nbr, on_border, project, target: flo
         u, w = tri[..., 1, :] - tri[..., 0, :], tri[..., 2, :] - tri[..., 0, :]
         fn = np.cross(u, w)
         score = _min_angles(tri)
-        score[((fn * ref[pf][None]).sum(axis=2) <= 0) | ((fn * nsum.sum(axis=2)).sum(axis=2) <= 0)] = -1.0
+        score[(((fn * ref[pf][None]).sum(axis=2) <= 0) & ~folded0[pf]) | ((fn * nsum.sum(axis=2)).sum(axis=2) <= 0)] = -1.0
         score = np.minimum.reduceat(score, start, axis=1)  # (C, N)
         best = score.argmax(axis=0)
         keep = score[best, np.arange(ids.size)] > w0
@@ -543,9 +567,11 @@ def _relax_slivers(x, f, onrm, ref, indptr, nbr, on_border, project, target: flo
         sel = ids[keep]
         x[sel], onrm[sel] = p[keep], nn[keep]
         loc = np.unique(pf[keep[owner]])
-        ang[loc] = triangle_angles(x, f[loc]).min(axis=1)
+        ang[loc] = np.where(_against(_face_normals(x, f[loc]), f[loc], onrm), -1.0, triangle_angles(x, f[loc]).min(axis=1))
         moved_any[sel] = True
-    return x, int(moved_any.sum())
+    # turned against their reference (for stuck faces: the fan mesh's normal)
+    turned = int((folded0 & ((_face_normals(x, f) * ref).sum(axis=1) <= 0)).sum())
+    return x, int(moved_any.sum()), turned
 
 
 def adapt(
@@ -625,12 +651,16 @@ def adapt(
         p, n, _ = surface.project_with_normals(q + centre)
         return p - centre, n
 
+    fan_folded = _folded(x, f, onrm)
     x, nrm, unfolded = _untangle(x, f, onrm, indptr, nbr, on_border, project_once)
     # orientation reference: a fold turns a face against it (its normal at
     # the start, or after unfolding for the faces the unfolding turned over)
     ref = _face_normals(x, f)
     ref = np.where(((ref * fn0).sum(axis=1) > 0)[:, None], fn0, ref)
     was = _folded(x, f, nrm)  # still folded after the unfolding: no step's doing
+    # folded in the fan mesh and left as they were by the unfolding: the
+    # sliver pass may still turn them
+    stuck = was & fan_folded & ((ref * fn0).sum(axis=1) > 0)
     timings = {"setup": time.perf_counter() - t0}
     kern = SpringKernel(_device.get_device(device), indptr, nbr, rest_slot, line) if use_kernel and iterations else None
     # the loop runs on the device for the package's surfaces (the projection
@@ -704,7 +734,8 @@ def adapt(
         t0 = time.perf_counter()
         if steps is not None:
             nrm = steps.normals()
-        x, slivers = _relax_slivers(x, f, nrm, ref, indptr, nbr, on_border, project_once, sliver_deg)
+        x, slivers, turned = _relax_slivers(x, f, nrm, ref, indptr, nbr, on_border, project_once, sliver_deg, stuck)
+        unfolded += turned
         timings["slivers"] = time.perf_counter() - t0
     else:
         slivers = 0
