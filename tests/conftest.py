@@ -7,6 +7,14 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from hypothesis import settings
+
+# Property tests draw the same examples on every run, so that CI is
+# reproducible; HYPOTHESIS_PROFILE=explore draws new ones (that is how
+# the open-cylinder case in the issue notes was found).
+settings.register_profile("repro", derandomize=True)
+settings.register_profile("explore", derandomize=False)
+settings.load_profile(os.environ.get("HYPOTHESIS_PROFILE", "repro"))
 
 DATA = Path(__file__).resolve().parents[1].parent / "shared" / "data"
 

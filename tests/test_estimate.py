@@ -135,6 +135,23 @@ def test_bunny_mesh_genus_0():
     assert r.stats["outliers_dropped"] == 1113  # the vertices no face uses
 
 
+def assert_each_component_open(f: np.ndarray) -> None:
+    """Every connected piece of the mesh ``f`` has a border."""
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components
+
+    from topoest_cl.topology import edges_of
+
+    e, c, _ = edges_of(f)
+    n = int(f.max()) + 1
+    _, comp = connected_components(coo_matrix((np.ones(len(e)), (e[:, 0], e[:, 1])), shape=(n, n)), directed=False)
+    used = np.unique(f)
+    on_border = np.zeros(n, bool)
+    on_border[e[c == 1].reshape(-1)] = True
+    closed = set(comp[used].tolist()) - set(comp[on_border].tolist())
+    assert not closed, f"{len(closed)} closed component(s) in one range view"
+
+
 @pytest.mark.parametrize("k", [50, 200])
 def test_single_range_view_stays_open(k):
     r = estimate(data_file("bun000.ply"), k)
@@ -263,6 +280,20 @@ def test_every_data_file_at_every_resolution(name, mode, k):
         r = estimate(path, k)
         t = assert_cts(r, components=None)
         assert t.boundary_loops >= 1 and t.euler == 2 * t.components - t.boundary_loops  # all genus 0
+        if k >= 200:
+            # one view of the bunny: every piece of it is open (the ear strip
+            # behind the head used to be closed into a flat pillow, folded
+            # onto itself; at K = 100 it is 4 patches, which still close)
+            assert_each_component_open(r.faces)
+            # and no pillow rim: neighbouring faces more than 120 degrees
+            # apart (measured at seed 0: 0-1 pairs; 50-114 with the pillow)
+            from topoest_cl.topology import face_adjacency
+
+            x, f = r.vertices, r.faces
+            nrm = np.cross(x[f[:, 1]] - x[f[:, 0]], x[f[:, 2]] - x[f[:, 0]])
+            nrm /= np.linalg.norm(nrm, axis=1, keepdims=True)
+            _, _, fa, fb, _ = face_adjacency(f)
+            assert ((nrm[fa] * nrm[fb]).sum(axis=1) < -0.5).sum() <= 1
         return
     v, f = io.read_mesh(path)
     genus, loops = _EXPECT[name]

@@ -406,7 +406,7 @@ def _mesh(
     # the data (bunny mesh, K = 800: 4 of its 5 base holes kept, 2 before).
     # A point cloud's border test is not as sure (the rocker arm's rows of
     # samples give false border points): its holes are judged by their fill
-    dual = build_dual(cents, pnormals, pairs, sp, labels, tree=getattr(surface, "tree", None), border=surface.border if surface.is_mesh else None)
+    dual = build_dual(cents, pnormals, pairs, sp, labels, tree=getattr(surface, "tree", None), border=surface.border if surface.is_mesh else None, strip_border=None if surface.is_mesh else surface.border)
     timings["polyhedron"] = time.perf_counter() - t0
 
     t0 = time.perf_counter()

@@ -316,6 +316,19 @@ def _hole_is_opening(
     return bool(covered.mean() < 0.5)
 
 
+def _dual_components(faces: np.ndarray, edges: np.ndarray, k: int) -> tuple[np.ndarray, np.ndarray]:
+    """Connected component of each of the ``k`` dual vertices ``(k,)`` (over
+    the dual ``edges``) and the number of used vertices in each component."""
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components
+
+    g = coo_matrix((np.ones(len(edges)), (edges[:, 0], edges[:, 1])), shape=(k, k))
+    _, comp = connected_components(g, directed=False)
+    used = np.zeros(k, bool)
+    used[faces.reshape(-1)] = True
+    return comp, np.bincount(comp[used], minlength=comp.max() + 1)
+
+
 def _orientable(faces: np.ndarray) -> bool:
     """Can the (edge-manifold) faces be oriented consistently?  The
     vectorised :func:`orient_faces` answers in a few ms where the face by
@@ -331,6 +344,17 @@ def _orientable(faces: np.ndarray) -> bool:
 #: its patches hold a point on a border of the data.  Measured here: holes
 #: along the bunny mesh's base openings 1.0, a false hole beside them 0.
 BORDER_SHARE = 0.5
+
+#: A hole of a point-cloud dual is the whole rim of a strip of data (one to
+#: four patches wide: a single view of an ear), not a hole to fill, when its
+#: loop has at least ``STRIP_RIM * sqrt(patches of its component)`` patches
+#: (a disc of N patches has about 3.5 sqrt(N) on its rim) and
+#: :data:`BORDER_SHARE` of them are on the data's border.  Filling it would
+#: close the strip into a flat pillow, a second copy of the data folded onto
+#: the first.  Measured here: bun000's ear strips 5.3 and 4.7, its chin
+#: piece 3.8; every other hole on the tested files and shapes at most 1.1
+#: (the bunny's base 0.5), but an open disk's rim 3.5 (an opening anyway).
+STRIP_RIM = 2.5
 
 
 def _border_share(loop: np.ndarray, labels: np.ndarray, border) -> float:
@@ -578,6 +602,7 @@ def build_dual(
     max_hole: int = 400,
     tree=None,
     border=None,
+    strip_border=None,
     flip_valence: bool = True,
 ) -> Dual:
     """The dual complex of ``K`` patches: centroids ``(K, 3)``, patch normals
@@ -586,7 +611,9 @@ def build_dual(
     manifold dual can be made.  ``tree``: a ``cKDTree`` of ``points`` to
     reuse; ``border``: point ids ``(m,)`` -> ``(m,) bool``, on a border of the
     data (:meth:`Surface.border`): a hole along the data's border is an
-    opening (:data:`BORDER_SHARE`), never filled."""
+    opening (:data:`BORDER_SHARE`), never filled; ``strip_border`` (the same
+    for a point cloud, whose border test is rougher): only a hole that is
+    the whole rim of a strip of data is kept open by it (:data:`STRIP_RIM`)."""
     from scipy.spatial import cKDTree
 
     if tree is None or tree.n != len(points):
@@ -671,6 +698,7 @@ def build_dual(
         e, c, fe = edges_of(faces)
         edge_set = {tuple(x) for x in e.tolist()}
         apex = _border_apex(faces, e, c, fe)
+        comp_of, comp_size = _dual_components(faces, e, k)
         added = []
         used = np.zeros(k, bool)
         used[faces.reshape(-1)] = True
@@ -678,6 +706,11 @@ def build_dual(
             if len(loop) > max_hole or tuple(sorted(loop)) in kept_open:
                 continue
             lp = np.array(loop)
+            if strip_border is not None and len(loop) >= STRIP_RIM * np.sqrt(comp_size[comp_of[lp[0]]]):
+                if _border_share(lp, labels, strip_border) >= BORDER_SHARE:
+                    kept_open.add(tuple(sorted(loop)))
+                    openings.add(tuple(sorted(loop)))
+                    continue
             if border is not None and _border_share(lp, labels, border) >= BORDER_SHARE:
                 kept_open.add(tuple(sorted(loop)))
                 openings.add(tuple(sorted(loop)))
