@@ -2,10 +2,12 @@
 // the device so that adaptation steps never leave it.
 //
 // Each node carries the local quadric fitted at its nearest input sample
-// (18 floats: centre mu, frame e1, e2, nrm, coefficients of
-// z = a u^2 + b uv + c v^2 + d u + e v + f); the node is moved
-// perpendicularly to the fit plane onto the quadric, and its unit normal is
-// the quadric's, turned to the side of its previous normal.  Fixed nodes keep
+// (19 floats: centre mu, frame e1, e2, nrm, coefficients of
+// z = a u^2 + b uv + c v^2 + d u + e v + f, and the fit's radius rho); the
+// node is moved perpendicularly to the fit plane onto the quadric, and its
+// unit normal is the quadric's, turned to the side of its previous normal.
+// Beyond rho the quadric is held at its value on that circle, level along
+// the way out (never extrapolated: see PointSurface._evaluate).  Fixed nodes keep
 // their place.  disp[disp_offset + i] receives node i's move in this step.
 
 __kernel void project_nodes(__global const float4 *restrict q,
@@ -30,16 +32,27 @@ __kernel void project_nodes(__global const float4 *restrict q,
         disp[disp_offset + i] = 0.0f;
         return;
     }
-    __global const float *t = fit + 18 * (size_t)i;
+    __global const float *t = fit + 19 * (size_t)i;
     const float3 mu = (float3)(t[0], t[1], t[2]);
     const float3 e1 = (float3)(t[3], t[4], t[5]);
     const float3 e2 = (float3)(t[6], t[7], t[8]);
     const float3 nr = (float3)(t[9], t[10], t[11]);
     const float a = t[12], b = t[13], c = t[14], d = t[15], e = t[16], f = t[17];
+    const float rho = t[18];
     const float3 dq = q[i].xyz - mu;
     const float u = dot(dq, e1), v = dot(dq, e2);
-    const float z = a * u * u + b * u * v + c * v * v + d * u + e * v + f;
-    const float gu = 2.0f * a * u + b * v + d, gv = b * u + 2.0f * c * v + e;
+    const float s = hypot(u, v);
+    const int out = s > rho;
+    const float shrink = out ? rho / fmax(s, 1e-30f) : 1.0f;
+    const float uc = u * shrink, vc = v * shrink;
+    const float z = a * uc * uc + b * uc * vc + c * vc * vc + d * uc + e * vc + f;
+    float gu = 2.0f * a * uc + b * vc + d, gv = b * uc + 2.0f * c * vc + e;
+    if (out) {
+        const float ru = uc / fmax(rho, 1e-30f), rv = vc / fmax(rho, 1e-30f);
+        const float g = gu * ru + gv * rv;
+        gu -= g * ru;
+        gv -= g * rv;
+    }
     float3 nn = normalize(nr - gu * e1 - gv * e2);
     if (dot(nn, np_) < 0.0f)
         nn = -nn;

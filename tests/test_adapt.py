@@ -70,6 +70,20 @@ def test_spring_kernel_matches_numpy_reference(cl_device, fan_mesh):
     assert np.abs((d * t[slide]).sum(1)).max() > 0
 
 
+def test_quadric_is_not_extrapolated_beyond_its_radius():
+    """z = u^2 fitted within radius 1: at u = 10 the surface is taken level
+    at z = 1 (extrapolated it would be 100, the spikes a thin plate's rim
+    used to give), with the plane's normal; inside the radius it is exact."""
+    mu, e1, e2, nrm = (np.array([[0.0, 0, 0]]), np.array([[1.0, 0, 0]]), np.array([[0.0, 1, 0]]), np.array([[0.0, 0, 1]]))
+    coef, rho = np.array([[1.0, 0, 0, 0, 0, 0]]), np.array([1.0])
+    p, n = PointSurface._evaluate(np.array([[10.0, 0, 5]]), mu, e1, e2, nrm, coef, rho)
+    np.testing.assert_allclose(p, [[10.0, 0, 1]])
+    np.testing.assert_allclose(n, [[0.0, 0, 1]], atol=1e-12)
+    p, n = PointSurface._evaluate(np.array([[0.5, 0, 5]]), mu, e1, e2, nrm, coef, rho)
+    np.testing.assert_allclose(p, [[0.5, 0, 0.25]])
+    np.testing.assert_allclose(n, [[-1.0, 0, 1]] / np.sqrt(2))
+
+
 def test_projection_kernel_matches_numpy_reference(cl_device, fan_mesh):
     from topoest_cl.adapt import SpringKernel, project_nodes_reference
 
@@ -77,6 +91,9 @@ def test_projection_kernel_matches_numpy_reference(cl_device, fan_mesh):
     rng = np.random.default_rng(1)
     q = v + rng.normal(scale=0.01, size=v.shape)  # nodes a little off the unit sphere
     fit = surf.fit_rows(surf.nearest(q)).astype(np.float32).astype(np.float64)
+    # a tenth of them far out in their fit's plane, beyond its radius
+    far = rng.random(len(v)) < 0.1
+    q[far] += 3.0 * fit[far, 18:19] * fit[far, 3:6]
     n_prev = v * np.where(rng.random(len(v)) < 0.5, -1.0, 1.0)[:, None]  # both sides: the kernel turns to them
     fixed = rng.random(len(v)) < 0.05
     n, nb = len(v), 16 * len(v)
@@ -94,7 +111,7 @@ def test_projection_kernel_matches_numpy_reference(cl_device, fan_mesh):
     np.testing.assert_allclose(xk, xr, atol=2e-5)
     np.testing.assert_allclose(nk, nr, atol=2e-4)
     np.testing.assert_allclose(dk, dr, atol=2e-5)
-    assert np.abs(np.linalg.norm(xr[~fixed], axis=1) - 1).max() < 2e-3  # back on the sphere
+    assert np.abs(np.linalg.norm(xr[~fixed & ~far], axis=1) - 1).max() < 2e-3  # back on the sphere
     assert np.all(xk[fixed] == v[fixed].astype(np.float32)) and np.all(dk[fixed] == 0)
     assert ((nk * n_prev).sum(1) > 0).all()
 

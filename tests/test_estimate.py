@@ -90,6 +90,17 @@ def plate():
     return shapes.thin_plate(200_000)
 
 
+def test_thin_plate_rim_makes_no_spikes(plate):
+    """Every vertex on the plate's box (within 3 % of its thickness), fan
+    mesh and adapted.  Quadrics fitted to the rim's points (a strip one
+    unit wide, or a line of them) had coefficients of 100 on a radius of
+    0.7 and put a patch centre 25 units off the plate at K = 400."""
+    for it in (0, 50):
+        x = estimate(plate, 400, adapt_iterations=it).vertices
+        off = np.maximum(np.abs(x[:, 2]) - 0.5, 0) + np.maximum(np.abs(x[:, :2]).max(axis=1) - 50, 0)
+        assert off.max() < 0.03, it
+
+
 @pytest.mark.parametrize("k", [100, 800])
 def test_thin_plate_is_split_by_subclustering(plate, k):
     # patch radius (about 100 / sqrt(k / 2)) far above the thickness 1

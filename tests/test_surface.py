@@ -92,3 +92,15 @@ def test_border_share_counts_patches_with_a_border_point():
     share = _border_share(np.array([0, 1, 2, 3]), labels, lambda idx: on[idx])
     assert share == 0.5 and share >= BORDER_SHARE
     assert _border_share(np.array([1, 3]), labels, lambda idx: on[idx]) == 0.0
+
+
+def test_smooth_fits_keep_their_quadric():
+    """The plane fallback (a quadric leaving its own disc by more than its
+    radius; see test_thin_plate_rim_makes_no_spikes) leaves a sphere's fits,
+    and the bunny's, curved."""
+    p = shapes.sphere(4000)
+    _, _, _, _, c, r = PointSurface(p, p)._fit(p[:200], None, None, 16)
+    assert (np.abs(c[:, 0] + c[:, 2]) > 0.5).all() and (r > 0).all()  # mean curvature 1
+    b = io.read_points(data_file("stanford-bunny.obj"))
+    _, _, _, _, c, _ = PointSurface(b, point_normals(b))._fit(b[::10], None, None, 16)
+    assert (np.abs(c[:, :3]).sum(axis=1) == 0).mean() < 0.002

@@ -304,11 +304,11 @@ def _undo_folds(x, nrm, xn, nn, f, ref, was):
 
 def project_nodes_reference(q, fit, x_prev, n_prev, fixed):
     """NumPy reference of ``project_nodes``: positions and normals ``(V, 3)``
-    and each node's move ``(V,)``; ``fit (V, 18)`` per node, see
+    and each node's move ``(V,)``; ``fit (V, 19)`` per node, see
     :meth:`surface.PointSurface.fit_rows`."""
     from .surface import PointSurface
 
-    p, n = PointSurface._evaluate(q, fit[:, 0:3], fit[:, 3:6], fit[:, 6:9], fit[:, 9:12], fit[:, 12:18])
+    p, n = PointSurface._evaluate(q, fit[:, 0:3], fit[:, 3:6], fit[:, 6:9], fit[:, 9:12], fit[:, 12:18], fit[:, 18])
     n = n * np.where((n * n_prev).sum(axis=1) < 0, -1.0, 1.0)[:, None]
     fx = fixed.astype(bool)
     p[fx], n[fx] = x_prev[fx], n_prev[fx]
@@ -371,7 +371,7 @@ class _DeviceSteps:
         self.vf_ptr = dev.to_device(np.cumsum(vf_ptr).astype(np.int32))
         self.vf_idx = dev.to_device((order // 3).astype(np.int32))
         self.iterations = int(iterations)
-        self.fit = dev.empty(72 * self.n)
+        self.fit = dev.empty(76 * self.n)
         self.xs = dev.empty(16 * self.n)
         self.xb = [dev.empty(16 * self.n), dev.empty(16 * self.n)]
         self.nb = [dev.empty(16 * self.n), dev.empty(16 * self.n)]

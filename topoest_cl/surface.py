@@ -111,7 +111,9 @@ class PointSurface(Surface):
 
     def _fit(self, q: np.ndarray, allowed: np.ndarray | None, labels: np.ndarray | None, m: int) -> tuple[np.ndarray, ...]:
         """Weighted local quadric fits at ``q (Q, 3)``: centre, frame (e1, e2,
-        normal) and coefficients of z = a u^2 + b uv + c v^2 + d u + e v + f."""
+        normal), coefficients of z = a u^2 + b uv + c v^2 + d u + e v + f
+        and the fit's radius ``(Q, 1)`` (its farthest point from the centre
+        in the plane), within which the quadric is trusted."""
         n = self.points.shape[0]
         restricted = allowed is not None and labels is not None
         # with allowed patches: the 2m nearest first, 4m where fewer than m of
@@ -158,18 +160,40 @@ class PointSurface(Surface):
         M += 1e-6 * scale * np.eye(6)[None]
         rhs = AtW @ z[:, :, None]
         coef = np.linalg.solve(M, rhs)[..., 0]
-        return mu, e1, e2, nrm, coef
+        rho = np.sqrt(np.where(valid, u * u + v * v, 0.0).max(axis=1, keepdims=True))
+        # a quadric that leaves its own disc by more than the disc's radius
+        # is a fit to points in a line or across a sharp edge (a thin
+        # plate's rim: coefficients of 100 on a radius of 0.7, a patch
+        # centre put 25 units off a plate 1 thick): the fit plane is used
+        r = rho[:, 0]
+        reach = (np.abs(coef[:, :3]).sum(axis=1) * r + np.abs(coef[:, 3:5]).sum(axis=1)) * r + np.abs(coef[:, 5])
+        coef[reach > r] = 0.0
+        return mu, e1, e2, nrm, coef, rho
 
     @staticmethod
-    def _evaluate(q: np.ndarray, mu, e1, e2, nrm, coef) -> tuple[np.ndarray, np.ndarray]:
+    def _evaluate(q: np.ndarray, mu, e1, e2, nrm, coef, rho) -> tuple[np.ndarray, np.ndarray]:
         """Perpendicular-to-the-plane projection of ``q`` onto fitted quadrics,
-        and the unit quadric normal there."""
+        and the unit quadric normal there.  Beyond the fit's radius ``rho``
+        the quadric is held at its value on that circle (the surface goes
+        on level): extrapolated, a quadric fitted across a sharp edge
+        (a thin plate's rim) put junctions 25 units off a plate 1 thick."""
         dq = q - mu
         uq = np.einsum("qk,qk->q", dq, e1)
         vq = np.einsum("qk,qk->q", dq, e2)
+        s = np.hypot(uq, vq)
+        r = np.asarray(rho, np.float64).reshape(-1)
+        shrink = np.where(s > r, r / np.maximum(s, 1e-300), 1.0)
+        uc, vc = uq * shrink, vq * shrink
         a, b, c, d, e, f = coef.T
-        zq = a * uq * uq + b * uq * vq + c * vq * vq + d * uq + e * vq + f
-        gu, gv = 2 * a * uq + b * vq + d, b * uq + 2 * c * vq + e
+        zq = a * uc * uc + b * uc * vc + c * vc * vc + d * uc + e * vc + f
+        gu, gv = 2 * a * uc + b * vc + d, b * uc + 2 * c * vc + e
+        # level beyond the circle: no slope along the way out
+        out = s > r
+        if out.any():
+            radial_u, radial_v = uc / np.maximum(r, 1e-300), vc / np.maximum(r, 1e-300)
+            g_rad = gu * radial_u + gv * radial_v
+            gu = np.where(out, gu - g_rad * radial_u, gu)
+            gv = np.where(out, gv - g_rad * radial_v, gv)
         n = nrm - gu[:, None] * e1 - gv[:, None] * e2
         n /= np.linalg.norm(n, axis=1, keepdims=True)
         return mu + uq[:, None] * e1 + vq[:, None] * e2 + zq[:, None] * nrm, n
@@ -193,7 +217,7 @@ class PointSurface(Surface):
         q = np.asarray(queries, np.float64)
         idx = self.nearest(q) if hint is None else hint
         t = self.fit_rows(idx)
-        return (*self._evaluate(q, t[:, 0:3], t[:, 3:6], t[:, 6:9], t[:, 9:12], t[:, 12:18]), idx)
+        return (*self._evaluate(q, t[:, 0:3], t[:, 3:6], t[:, 6:9], t[:, 9:12], t[:, 12:18], t[:, 18]), idx)
 
     def nearest(self, queries: np.ndarray) -> np.ndarray:
         """Index ``(Q,)`` of the input point nearest each query ``(Q, 3)``."""
@@ -202,11 +226,11 @@ class PointSurface(Surface):
         return self.tree.query(q, workers=-1 if len(q) > 20000 else 1)[1]
 
     def fit_rows(self, idx: np.ndarray) -> np.ndarray:
-        """Quadric fits ``(Q, 18)`` at input points ``idx``: centre, e1, e2,
-        normal, then the six coefficients of :meth:`_fit` (fitted on first use)."""
+        """Quadric fits ``(Q, 19)`` at input points ``idx``: centre, e1, e2,
+        normal, the six coefficients and the radius of :meth:`_fit` (fitted on first use)."""
         if self._fits is None:
             # rows are fitted on first use: the nodes visit only a fraction of the samples
-            self._fits = np.zeros((self.points.shape[0], 18))
+            self._fits = np.zeros((self.points.shape[0], 19))
             self._fitted = np.zeros(self.points.shape[0], bool)
         missing = unique1d(idx[~self._fitted[idx]])
         if missing.size:
