@@ -365,3 +365,60 @@ def test_bad_parameters(fan_mesh, kw, match):
 def test_estimate_rejects_bad_iterations():
     with pytest.raises(ValueError, match="adapt_iterations must be a non-negative integer"):
         estimate(shapes.sphere(2000), 20, adapt_iterations=2.5)
+
+
+def _unit(v):
+    return v / np.linalg.norm(v, axis=1, keepdims=True)
+
+
+def _torus_normal(p, R=1.0):
+    q = p.copy()
+    q[:, :2] -= R * _unit(np.c_[p[:, :2], np.zeros(len(p))])[:, :2]
+    return _unit(q)
+
+
+def _double_torus_normal(p):
+    x, y, z = p.T
+
+    def tf(cx):
+        q = np.sqrt((x - cx) ** 2 + y * y)
+        g = 2 * (q - 1)[:, None] * np.stack([(x - cx) / q, y / q, 0 * z], 1) + np.stack([0 * z, 0 * z, 2 * z], 1)
+        return (q - 1) ** 2 + z * z - 0.35**2, g
+
+    fa, ga = tf(-1.0)
+    fb, gb = tf(1.0)
+    return _unit(ga * fb[:, None] + gb * fa[:, None])
+
+
+def faces_against(r, points: np.ndarray, normals: np.ndarray) -> int:
+    """Faces of ``r`` whose normal points against the true surface normal
+    (``normals`` at the input ``points``, taken at the nearest input point)
+    at their centroid and at all three corners; the mesh's own orientation
+    is taken from the majority."""
+    from scipy.spatial import cKDTree
+
+    tree = cKDTree(points)
+    x, t = r.vertices, r.faces
+    n = np.cross(x[t[:, 1]] - x[t[:, 0]], x[t[:, 2]] - x[t[:, 0]])
+    d = np.stack([(n * normals[tree.query(q)[1]]).sum(axis=1) for q in [x[t].mean(axis=1)] + [x[t[:, j]] for j in range(3)]])
+    if (d[0] < 0).sum() > len(t) / 2:
+        d = -d
+    return int((d < 0).all(axis=0).sum())
+
+
+@pytest.mark.parametrize(
+    "shape,k",
+    [("sphere", 200), ("sphere", 800), ("torus", 400), ("double_torus", 1000), ("open_cylinder", 600), ("disk", 200)],
+)
+def test_no_face_points_against_a_synthetic_surface(shape, k):
+    """The synthetic shapes of the topology tests, against their exact
+    normals: measured none at these and lower K."""
+    pts = getattr(shapes, shape)()
+    nrm = {
+        "sphere": lambda p: _unit(p),
+        "torus": _torus_normal,
+        "double_torus": _double_torus_normal,
+        "open_cylinder": lambda p: _unit(np.c_[p[:, :2], np.zeros(len(p))]),
+        "disk": lambda p: np.tile([0.0, 0.0, 1.0], (len(p), 1)),
+    }[shape](pts)
+    assert faces_against(estimate(pts, k), pts, nrm) == 0

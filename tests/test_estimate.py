@@ -101,6 +101,19 @@ def test_thin_plate_rim_makes_no_spikes(plate):
         assert off.max() < 0.03, it
 
 
+@pytest.mark.parametrize("k, most", [(100, 0), (800, 1)])
+def test_thin_plate_faces_follow_the_box(plate, k, most):
+    """Faces against the box's exact normals after adaptation: measured 0
+    at K = 100 and 1 at K = 800 (a face on the top by a corner, where the
+    nodes' normals point to both sides); 1 and 29 before the rim's fits
+    were kept from running off."""
+    from test_adapt import faces_against
+
+    d = np.stack([0.5 - plate[:, 2], plate[:, 2] + 0.5, plate[:, 0] + 50, 50 - plate[:, 0], plate[:, 1] + 50, 50 - plate[:, 1]], 1)
+    dirs = np.array([[0, 0, 1], [0, 0, -1], [-1, 0, 0], [1, 0, 0], [0, -1, 0], [0, 1, 0]], float)
+    assert faces_against(estimate(plate, k), plate, dirs[np.argmin(d, axis=1)]) <= most
+
+
 @pytest.mark.parametrize("k", [100, 800])
 def test_thin_plate_is_split_by_subclustering(plate, k):
     # patch radius (about 100 / sqrt(k / 2)) far above the thickness 1

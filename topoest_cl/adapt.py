@@ -48,7 +48,7 @@ import numpy as np
 from . import device as _device
 from . import progress
 from .report import triangle_angles
-from .topology import edges_of, unique1d
+from .topology import edges_of, face_adjacency, unique1d
 
 
 @dataclass
@@ -500,7 +500,15 @@ def _relax_slivers(x, f, onrm, ref, indptr, nbr, on_border, project, target: flo
     moved_any = np.zeros(n, bool)
     # faces still against the surface (the unfolding could not turn them)
     # count as the worst slivers; the orientation reference holds for the others
-    folded0 = _against(_face_normals(x, f), f, onrm) & (stuck if stuck is not None else True)
+    fn = _face_normals(x, f)
+    folded0 = _against(fn, f, onrm) & (stuck if stuck is not None else True)
+    if folded0.any():
+        # only a face turned against most of its neighbours: on a thin
+        # plate's rim the node normals can point to both sides, and turning
+        # a face that agrees with its neighbours to them would fold it
+        _, _, fa, fb, _ = face_adjacency(f)
+        opp = (fn[fa] * fn[fb]).sum(axis=1) < 0
+        folded0 &= np.bincount(np.r_[fa[opp], fb[opp]], minlength=len(f)) >= 2
     ang = np.where(folded0, -1.0, triangle_angles(x, f).min(axis=1))
     corners = f.reshape(-1)
     order = np.argsort(corners, kind="stable")
