@@ -118,7 +118,9 @@ class PointSurface(Surface):
         restricted = allowed is not None and labels is not None
         # with allowed patches: the 2m nearest first, 4m where fewer than m of
         # them are allowed (the same m nearest allowed ones; 1.5x faster)
-        dist, nb = self.tree.query(q, min(2 * m if restricted else m, n), workers=-1)
+        # threads cost more than they save on a few thousand queries
+        workers = -1 if len(q) > 20000 else 1
+        dist, nb = self.tree.query(q, min(2 * m if restricted else m, n), workers=workers)
         dist, nb = dist.reshape(len(q), -1), nb.reshape(len(q), -1)
         valid = np.ones(nb.shape, bool)
         if restricted:
@@ -126,7 +128,7 @@ class PointSurface(Surface):
             short = np.flatnonzero(valid.sum(axis=1) < m)
             m4 = min(4 * m, n)
             if short.size and m4 > nb.shape[1]:
-                d4, n4 = self.tree.query(q[short], m4, workers=-1)
+                d4, n4 = self.tree.query(q[short], m4, workers=-1 if len(short) > 20000 else 1)
                 d4, n4 = d4.reshape(len(short), -1), n4.reshape(len(short), -1)
                 v4 = (labels[n4][:, :, None] == allowed[short][:, None, :]).any(axis=2)
                 pad = m4 - nb.shape[1]
@@ -140,7 +142,10 @@ class PointSurface(Surface):
         if nb.shape[1] > m:
             pick = np.argsort(~valid, axis=1, kind="stable")[:, :m]
             nb, dist, valid = (np.take_along_axis(a, pick, 1) for a in (nb, dist, valid))
-        h = np.nanmedian(np.where(valid, dist, np.nan), axis=1) + 1e-300
+        if valid.all():
+            h = np.median(dist, axis=1) + 1e-300
+        else:
+            h = np.nanmedian(np.where(valid, dist, np.nan), axis=1) + 1e-300
         w = valid * np.exp(-((dist / (1.5 * h[:, None])) ** 2))
         w /= w.sum(axis=1, keepdims=True)
         P = self.points[nb]
