@@ -349,6 +349,11 @@ class _DeviceSteps:
     nearest sample every few steps (and if a fold survives 8 undo rounds).
     Each step's node moves and stops are kept on the device until the end."""
 
+    #: undo rounds run before the first read of the fold flags (a round with
+    #: no fold changes nothing; bunny K = 1500: the same result with 0, 1 or
+    #: 2, and 1 the fastest by a few ms, one launch pair saved per step)
+    blind_rounds = 1
+
     def __init__(self, dev, spring: SpringKernel, f, ref, fixed, x, nrm, was, iterations: int):
         self.dev, self.spring = dev, spring
         self.n, self.t = x.shape[0], f.shape[0]
@@ -429,11 +434,10 @@ class _DeviceSteps:
             self.dev.write(self.xb[b], SpringKernel._f4(xn))
             self.dev.write(self.nb[b], SpringKernel._f4(nn))
             cl.enqueue_copy(self.dev.queue, self.dispb, np.linalg.norm(xn - x_prev, axis=1).astype(np.float32), dst_offset=4 * off)
-        # two undo rounds without waiting (a round with no fold changes nothing),
-        # then check and read until clean
-        self._check_and_undo(a, b, off, read=False)
-        self._check_and_undo(a, b, off, read=False)
-        for _ in range(6):
+        # undo rounds without waiting, then check and read until clean
+        for _ in range(self.blind_rounds):
+            self._check_and_undo(a, b, off, read=False)
+        for _ in range(8 - self.blind_rounds):
             if not self._check_and_undo(a, b, off, read=True):
                 break
         else:
