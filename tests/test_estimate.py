@@ -176,6 +176,16 @@ def assert_each_component_open(f: np.ndarray) -> None:
     assert not closed, f"{len(closed)} closed component(s) in one range view"
 
 
+def test_refinement_keeps_the_input_meshs_genus():
+    """Bunny mesh, K = 101: the third refinement round (ears narrower than
+    a patch) made a handle where the first rounds had the bunny's genus 0;
+    on an input mesh, whose genus is known, that round is not kept."""
+    v, f = io.read_mesh(data_file("stanford-bunny.obj"))
+    r = estimate((v, f), 101, adapt_iterations=0)
+    assert_cts(r, genus=0)
+    assert r.stats["patches_refined"] > 0
+
+
 @pytest.mark.parametrize("k", [50, 200])
 def test_single_range_view_stays_open(k):
     r = estimate(data_file("bun000.ply"), k)

@@ -294,13 +294,17 @@ def _mesh_refined(prep: _Prepared, part, k: int, **kw) -> TopologyResult:
     narrower than a patch: the dual cannot represent it and its points would
     be far from the mesh), split those patches and their neighbours in two,
     re-run Lloyd and mesh again; at most :data:`REFINE_ROUNDS` rounds, keeping
-    the first result with no such patch (else the last one)."""
+    the first result with no such patch (else the last one).  On an input
+    mesh, whose genus is known, a round of another genus is not kept while
+    one of the input's genus exists (bunny mesh, K = 101: the third round
+    made a handle where the first had the bunny's genus 0)."""
     from .adapt import adapt
     from .partition import refine
 
     # adaptation runs once, on the final mesh
     kw0 = {"device": kw["device"], "seed": kw["seed"]}
     res, coarse = _mesh(prep, part, k, **kw0)
+    rounds = [(res, coarse)]
     refined = 0
     t_refine = time.perf_counter()
     for _ in range(REFINE_ROUNDS):
@@ -309,6 +313,13 @@ def _mesh_refined(prep: _Prepared, part, k: int, **kw) -> TopologyResult:
         part = refine(prep.surface.points, part, coarse, seed=kw["seed"], device=kw["device"])
         refined += int(coarse.size)
         res, coarse = _mesh(prep, part, k, refine_openings=False, **kw0)
+        rounds.append((res, coarse))
+    genus = _input_genus(prep.surface) if len(rounds) > 1 else None
+    if genus is not None and res.stats["genus"] != genus:
+        right = [(i, rc) for i, rc in enumerate(rounds) if rc[0].stats["genus"] == genus]
+        if right:
+            # the fewest patches left without a junction; of those the most refined
+            res, coarse = min(right, key=lambda irc: (irc[1][1].size, -irc[0]))[1]
     t_refine = time.perf_counter() - t_refine
     res.stats["patches_refined"] = refined
     res.stats["coarse_patches_left"] = int(coarse.size)
@@ -331,6 +342,17 @@ def _mesh_refined(prep: _Prepared, part, k: int, **kw) -> TopologyResult:
         res.angle_histograms["after"] = angle_histogram(ad.vertices, res.faces)
     res.timings["total"] = sum(v for key, v in res.timings.items() if key != "total")
     return res
+
+
+def _input_genus(surface: Surface) -> int | None:
+    """The genus of an input mesh (None for a point cloud, or where the
+    input mesh is not a manifold with a genus)."""
+    if not surface.is_mesh:
+        return None
+    t = analyse(surface.points, surface.faces)
+    if t.non_manifold_edges or t.non_manifold_vertices or t.genus < 0:
+        return None
+    return int(t.genus)
 
 
 #: A patch with at least this share of its points on a border of the data
