@@ -252,6 +252,25 @@ def test_property_sphere_and_cylinder(k, seed):
     assert_cts(estimate(shapes.open_cylinder(8000, seed=seed % 5), k, seed=seed), genus=0, loops=2)
 
 
+@settings(max_examples=4, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(k=st.integers(40, 800), seed=st.integers(0, 2**16))
+def test_property_torus_and_disk(k, seed):
+    assert_cts(estimate(shapes.torus(16000, seed=seed % 3), k, seed=seed), genus=1, loops=0)
+    assert_cts(estimate(shapes.disk(8000, seed=seed % 3), min(k, 600), seed=seed), genus=0, loops=1)
+
+
+def test_a_local_twist_of_the_dual_costs_one_face():
+    """Found by the property test above, exploring: the open cylinder at
+    K = 530, seed 22995 (15 points per patch) had a dual with one twist by
+    its rim (an orientation-reversing cycle of 14 faces).  Orienting it by
+    growing fronts dropped two seams from rim to rim, which cut off half
+    the cylinder (305 faces, one rim closed over); the least supported face
+    of the short cycle is dropped instead."""
+    r = estimate(shapes.open_cylinder(8000, seed=0), 530, seed=22995)
+    assert_cts(r, genus=0, loops=2)
+    assert r.stats["isolated_patches"] <= 5
+
+
 def test_duplicate_points_are_merged():
     p = shapes.sphere(6000)
     r = estimate(np.r_[p, p[:2000]], 100)
@@ -341,8 +360,10 @@ def test_rocker_arm_points_closed_at_ten_points_per_patch(k, seed):
     of the data; they are filled now (their fill lies on the loop's own
     points) and proposals removed by the repairs are put back.  At K = 1000,
     seed 0 (Table II's row) the top over the ring was hinged onto the rest by
-    one folded face, inside out, with a 123-edge slit around it; the hinge is
-    cut and the cap joined again by a strip."""
+    one folded face, inside out, with a 123-edge slit around it; the hinge
+    was cut and the cap joined again by a strip; now the twist that the
+    hinge closed is found as a short cycle and one face of it dropped, so
+    neither is needed."""
     from topoest_cl.metrics import point_to_mesh
 
     v, _ = io.read_mesh(data_file("rocker-arm.obj"))
@@ -350,8 +371,7 @@ def test_rocker_arm_points_closed_at_ten_points_per_patch(k, seed):
     assert_cts(r, genus=1, loops=0)
     d = np.abs(point_to_mesh(v, r.vertices, r.faces)) / np.linalg.norm(np.ptp(v, axis=0))
     assert d.max() < 0.02  # 4.1 % with the slit open; 0.8-1.1 % measured
-    if (k, seed) == (1000, 0):
-        assert r.stats["hinges_cut"] >= 1 and r.stats["rejoin_faces"] > 0
+    assert r.stats["isolated_patches"] == 0
 
 
 def test_thin_parts_narrower_than_a_patch_are_refined_not_dropped():

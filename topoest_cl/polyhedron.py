@@ -407,6 +407,69 @@ def _twisted_faces(faces: np.ndarray, votes: np.ndarray) -> np.ndarray:
     return drop
 
 
+#: A twist of the dual (an orientation-reversing cycle of faces) at most
+#: this many faces long is a local defect: its least supported face is
+#: dropped.  Longer ones fall back to :func:`_twisted_faces`.
+TWIST_CYCLE_MAX = 40
+
+
+def _local_twist(faces: np.ndarray, votes: np.ndarray) -> np.ndarray:
+    """``(T,) bool``: the least supported face of the shortest
+    orientation-reversing cycle of faces, if that cycle is local (at most
+    :data:`TWIST_CYCLE_MAX` faces); none otherwise.  Growing an orientation
+    over the whole dual (:func:`_twisted_faces`) drops the faces where its
+    fronts meet: on an open cylinder with one small twist by its rim
+    (K = 530, seed 22995) two seams from rim to rim, which cut off half of
+    it; the twist itself was a cycle of 14 faces."""
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import breadth_first_order
+
+    nf = faces.shape[0]
+    drop = np.zeros(nf, bool)
+    _, _, fa, fb, he = face_adjacency(faces)
+    if fa.size == 0:
+        return drop
+    # consistent as given: the shared edge runs opposite ways in the two faces
+    flip = faces[fb, he[:, 1] % 3] != faces[fa, (he[:, 0] + 1) % 3]
+    g = coo_matrix((np.ones(fa.size), (fa, fb)), shape=(nf, nf)).tocsr()
+    g = g + g.T
+    parity = np.full(nf, -1, np.int64)
+    parent = np.full(nf, -1, np.int64)
+    depth = np.zeros(nf, np.int64)
+    pair_flip = dict(zip(zip(np.minimum(fa, fb).tolist(), np.maximum(fa, fb).tolist()), flip.tolist()))
+    for start in range(nf):
+        if parity[start] >= 0:
+            continue
+        order, pred = breadth_first_order(g, start, directed=False, return_predecessors=True)
+        parity[start] = 0
+        for f in order[1:].tolist():
+            p = int(pred[f])
+            parent[f], depth[f] = p, depth[p] + 1
+            parity[f] = parity[p] ^ int(pair_flip[(min(f, p), max(f, p))])
+    conflict = np.flatnonzero((parity[fa] ^ parity[fb]) != flip)
+    if conflict.size == 0:
+        return drop
+    best: list[int] | None = None
+    for i in conflict[np.argsort(depth[fa[conflict]] + depth[fb[conflict]], kind="stable")][:64].tolist():
+        x, y = int(fa[i]), int(fb[i])
+        px, py = [x], [y]
+        while px[-1] != py[-1]:
+            if depth[px[-1]] >= depth[py[-1]] and parent[px[-1]] >= 0:
+                px.append(int(parent[px[-1]]))
+            elif parent[py[-1]] >= 0:
+                py.append(int(parent[py[-1]]))
+            else:
+                break
+        cycle = px + py[:-1]
+        if best is None or len(cycle) < len(best):
+            best = cycle
+    if best is None or len(best) > TWIST_CYCLE_MAX:
+        return drop
+    cyc = np.asarray(best, np.int64)
+    drop[cyc[np.argmin(votes[cyc])]] = True
+    return drop
+
+
 def _hinge_faces(faces: np.ndarray, votes: np.ndarray, centroids: np.ndarray) -> np.ndarray:
     """Proposed faces to drop ``(F,) bool``: of two faces folded flat onto
     each other across an edge (:data:`HINGE_DEG`), the one fewer patches proposed.
@@ -685,7 +748,9 @@ def build_dual(
                 stats["rejoined"] += len(strips)
                 continue
         if not drop.any() and not _orientable(faces):
-            drop = _twisted_faces(faces, fvotes)
+            drop = _local_twist(faces, fvotes)
+            if not drop.any():
+                drop = _twisted_faces(faces, fvotes)
         if not drop.any():
             drop = _hinge_faces(faces, fvotes, centroids)
             stats["hinges"] += int(drop.sum())
