@@ -333,20 +333,19 @@ def test_every_data_file_at_every_resolution(name, mode, k):
         r = estimate(path, k)
         t = assert_cts(r, components=None)
         assert t.boundary_loops >= 1 and t.euler == 2 * t.components - t.boundary_loops  # all genus 0
-        if k >= 200:
-            # one view of the bunny: every piece of it is open (the ear strip
-            # behind the head used to be closed into a flat pillow, folded
-            # onto itself; at K = 100 it is 4 patches, which still close)
-            assert_each_component_open(r.faces)
-            # and no pillow rim: neighbouring faces more than 120 degrees
-            # apart (measured at seed 0: 0-1 pairs; 50-114 with the pillow)
-            from topoest_cl.topology import face_adjacency
+        # one view of the bunny: every piece of it is open (the ear strip
+        # behind the head used to be closed into a flat pillow, folded
+        # onto itself; at K = 100, four patches, into a flat tetrahedron)
+        assert_each_component_open(r.faces)
+        # and no pillow rim: neighbouring faces more than 120 degrees
+        # apart (measured at seed 0: 0 pairs; 4-114 with the pillows)
+        from topoest_cl.topology import face_adjacency
 
-            x, f = r.vertices, r.faces
-            nrm = np.cross(x[f[:, 1]] - x[f[:, 0]], x[f[:, 2]] - x[f[:, 0]])
-            nrm /= np.linalg.norm(nrm, axis=1, keepdims=True)
-            _, _, fa, fb, _ = face_adjacency(f)
-            assert ((nrm[fa] * nrm[fb]).sum(axis=1) < -0.5).sum() <= 1
+        x, f = r.vertices, r.faces
+        nrm = np.cross(x[f[:, 1]] - x[f[:, 0]], x[f[:, 2]] - x[f[:, 0]])
+        nrm /= np.linalg.norm(nrm, axis=1, keepdims=True)
+        _, _, fa, fb, _ = face_adjacency(f)
+        assert ((nrm[fa] * nrm[fb]).sum(axis=1) < -0.5).sum() == 0
         return
     v, f = io.read_mesh(path)
     genus, loops = _EXPECT[name]

@@ -329,6 +329,49 @@ def _dual_components(faces: np.ndarray, edges: np.ndarray, k: int) -> tuple[np.n
     return comp, np.bincount(comp[used], minlength=comp.max() + 1)
 
 
+#: A closed component of a point-cloud dual with at most this many patches,
+#: flat (its centroids' thinnest spread under :data:`PILLOW_FLAT` of the
+#: widest) and on the data's border is a pillow over a small piece of data
+#: (bun000's ear at K = 100: four patches, closed into a flat tetrahedron).
+PILLOW_MAX = 12
+PILLOW_FLAT = 0.25
+
+
+def _open_pillows(faces, votes, centroids, labels, border) -> tuple[np.ndarray, np.ndarray, list[list[int]]]:
+    """Small flat closed components on the data's border (see
+    :data:`PILLOW_MAX`) get the Delaunay triangulation of their centroids in
+    their plane instead (one layer, open).  Returns faces, votes and the new
+    border loops."""
+    from scipy.spatial import Delaunay
+
+    k = centroids.shape[0]
+    e, c, _ = edges_of(faces)
+    comp, size = _dual_components(faces, e, k)
+    fcomp = comp[faces[:, 0]]
+    open_comp = np.zeros(comp.max() + 1, bool)
+    open_comp[comp[e[c == 1, 0]]] = True
+    new_loops: list[list[int]] = []
+    for cid in np.flatnonzero((size > 3) & (size <= PILLOW_MAX) & ~open_comp[: size.size]).tolist():
+        sel = fcomp == cid
+        pts = np.unique(faces[sel])
+        P = centroids[pts] - centroids[pts].mean(axis=0)
+        w, vec = np.linalg.eigh(P.T @ P)
+        if w[0] > PILLOW_FLAT**2 * w[2] or _border_share(pts, labels, border) < BORDER_SHARE:
+            continue
+        uv = P @ vec[:, 1:]
+        try:
+            tri = Delaunay(uv).simplices
+        except Exception:  # degenerate (collinear) centroids: leave it
+            continue
+        new = np.sort(pts[tri], axis=1)
+        old = {tuple(t): int(v) for t, v in zip(np.sort(faces[sel], axis=1).tolist(), votes[sel].tolist())}
+        faces = np.concatenate([faces[~sel], new])
+        votes = np.concatenate([votes[~sel], np.array([old.get(tuple(t), 0) for t in new.tolist()], np.int64)])
+        fcomp = np.concatenate([fcomp[~sel], np.full(len(new), -1)])
+        new_loops.extend(_boundary_loops_list(new))
+    return faces, votes, new_loops
+
+
 def _orientable(faces: np.ndarray) -> bool:
     """Can the (edge-manifold) faces be oriented consistently?  The
     vectorised :func:`orient_faces` answers in a few ms where the face by
@@ -806,6 +849,10 @@ def build_dual(
             break
     if faces.size == 0:
         raise RuntimeError("could not build a polyhedral model: no junctions survived")
+    if strip_border is not None:
+        faces, fvotes, pillow_loops = _open_pillows(faces, fvotes, centroids, labels, strip_border)
+        openings.update(tuple(sorted(lp)) for lp in pillow_loops)
+        stats["pillows_opened"] = len(pillow_loops)
     if flip_valence:
         faces, nflip = _valence_flips(faces, centroids, pat_set, free=fvotes == 0)
         stats["valence_flips"] = nflip
