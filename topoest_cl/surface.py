@@ -44,6 +44,14 @@ class Surface:
         raise NotImplementedError
 
 
+def _workers(queries: int, k: int) -> int:
+    """Threads for a KD-tree query of ``queries`` points, ``k`` neighbours
+    each: they pay from about 2,000 neighbours in all (measured here on the
+    bunny: 4,000 nearest points 3.0 -> 2.4 ms, 2,000 x 16 5.9 -> 3.4 ms,
+    but 500 nearest points 0.2 -> 0.9 ms)."""
+    return -1 if queries * k >= 2000 else 1
+
+
 class PointSurface(Surface):
     """The surface sampled by an unorganised point cloud."""
 
@@ -98,7 +106,7 @@ class PointSurface(Surface):
         kk = min(k + 1, self.points.shape[0])
         if idx.size == 0 or kk < 3:
             return np.zeros(idx.size, bool)
-        _, nb = self.tree.query(self.points[idx], kk)
+        _, nb = self.tree.query(self.points[idx], kk, workers=_workers(idx.size, kk))
         d = self.points[nb[:, 1:]] - self.points[idx, None, :]
         nrm = self.normals[idx]
         ref = np.where(np.abs(nrm[:, :1]) < 0.9, np.array([[1.0, 0.0, 0.0]]), np.array([[0.0, 1.0, 0.0]]))
@@ -118,9 +126,8 @@ class PointSurface(Surface):
         restricted = allowed is not None and labels is not None
         # with allowed patches: the 2m nearest first, 4m where fewer than m of
         # them are allowed (the same m nearest allowed ones; 1.5x faster)
-        # threads cost more than they save on a few thousand queries
-        workers = -1 if len(q) > 20000 else 1
-        dist, nb = self.tree.query(q, min(2 * m if restricted else m, n), workers=workers)
+        kq = min(2 * m if restricted else m, n)
+        dist, nb = self.tree.query(q, kq, workers=_workers(len(q), kq))
         dist, nb = dist.reshape(len(q), -1), nb.reshape(len(q), -1)
         valid = np.ones(nb.shape, bool)
         if restricted:
@@ -128,7 +135,7 @@ class PointSurface(Surface):
             short = np.flatnonzero(valid.sum(axis=1) < m)
             m4 = min(4 * m, n)
             if short.size and m4 > nb.shape[1]:
-                d4, n4 = self.tree.query(q[short], m4, workers=-1 if len(short) > 20000 else 1)
+                d4, n4 = self.tree.query(q[short], m4, workers=_workers(len(short), m4))
                 d4, n4 = d4.reshape(len(short), -1), n4.reshape(len(short), -1)
                 v4 = (labels[n4][:, :, None] == allowed[short][:, None, :]).any(axis=2)
                 pad = m4 - nb.shape[1]
@@ -227,8 +234,7 @@ class PointSurface(Surface):
     def nearest(self, queries: np.ndarray) -> np.ndarray:
         """Index ``(Q,)`` of the input point nearest each query ``(Q, 3)``."""
         q = np.asarray(queries, np.float64)
-        # threads cost more than they save on a few thousand queries
-        return self.tree.query(q, workers=-1 if len(q) > 20000 else 1)[1]
+        return self.tree.query(q, workers=_workers(len(q), 1))[1]
 
     def fit_rows(self, idx: np.ndarray) -> np.ndarray:
         """Quadric fits ``(Q, 19)`` at input points ``idx``: centre, e1, e2,
