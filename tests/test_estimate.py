@@ -176,6 +176,57 @@ def assert_each_component_open(f: np.ndarray) -> None:
     assert not closed, f"{len(closed)} closed component(s) in one range view"
 
 
+def _mesh_holes(v: np.ndarray, f: np.ndarray) -> list[tuple[np.ndarray, float]]:
+    """Centre and width (the diameter of the largest circle inside, in the
+    hole's plane) of each border loop of a mesh."""
+    from topoest_cl.polyhedron import _boundary_loops_list
+
+    out = []
+    for loop in _boundary_loops_list(f):
+        P = v[loop]
+        mu = P.mean(axis=0)
+        uv = (P - mu) @ np.linalg.svd(P - mu)[2][:2].T
+        a, b = uv, np.roll(uv, -1, axis=0)
+        lo, hi = uv.min(axis=0), uv.max(axis=0)
+        g = np.stack(np.meshgrid(*(np.linspace(lo[i], hi[i], 120) for i in range(2))), -1).reshape(-1, 2)
+        # even-odd rule: a ray to +x crosses the polygon an odd number of times
+        cross = ((a[:, 1] > g[:, None, 1]) != (b[:, 1] > g[:, None, 1])) & (
+            g[:, None, 0] < a[:, 0] + (g[:, None, 1] - a[:, 1]) * (b[:, 0] - a[:, 0]) / np.where(b[:, 1] != a[:, 1], b[:, 1] - a[:, 1], 1.0)
+        )
+        inside = g[cross.sum(axis=1) % 2 == 1]
+        ab = b - a
+        t = np.clip(((inside[:, None] - a) * ab).sum(-1) / (ab * ab).sum(-1), 0, 1)
+        d = np.linalg.norm(inside[:, None] - (a + t[..., None] * ab), axis=2).min(axis=1)
+        out.append((mu, 2.0 * float(d.max()) if d.size else 0.0))
+    return out
+
+
+@pytest.mark.parametrize("k, seed", [(800, 0), (800, 1)] + [(1500, s) for s in range(5)])
+def test_bunny_points_keep_the_holes_wider_than_a_patch(k, seed):
+    """The bunny's five base holes (from its mesh) are 0.64, 0.73, 0.77, 1.62
+    and 1.86 patch diameters wide at K = 800 (x 1.37 at K = 1500).  From the
+    points, each hole over 1.5 patches wide gives a border loop at its place;
+    the others are closed.  Measured with both fills of a hole judged (the
+    second, fold-free one, can find the gap the first missed): K = 1500 seeds
+    0-4 and K = 800 seeds 0, 1, 3 keep both wide holes; K = 800 seeds 2 and 4
+    keep one (none with the first fill alone), and holes 1.0-1.3 patches
+    wide (K = 400; K = 1500's third) are closed: not met there yet."""
+    v, f = io.read_mesh(data_file("stanford-bunny.obj"))
+    area = 0.5 * np.linalg.norm(np.cross(v[f[:, 1]] - v[f[:, 0]], v[f[:, 2]] - v[f[:, 0]]), axis=1).sum()
+    patch = 2.0 * np.sqrt(area / k / np.pi)
+    holes = _mesh_holes(v, f)
+    assert len(holes) == 5
+    from topoest_cl.polyhedron import _boundary_loops_list
+
+    r = estimate(v, k, seed=seed, adapt_iterations=0)
+    loops = [r.vertices[lp].mean(axis=0) for lp in _boundary_loops_list(r.faces)]
+    wide = [(mu, w) for mu, w in holes if w > 1.5 * patch]
+    assert len(wide) == 2
+    for mu, w in wide:
+        assert loops and min(np.linalg.norm(c - mu) for c in loops) < max(patch, w)
+    assert len(loops) == 2
+
+
 def test_refinement_keeps_the_input_meshs_genus():
     """Bunny mesh, K = 101: the third refinement round (ears narrower than
     a patch) made a handle where the first rounds had the bunny's genus 0;

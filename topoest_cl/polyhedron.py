@@ -835,7 +835,13 @@ def build_dual(
             # fill also lies on the data (measured on the rocker arm points,
             # K = 800: 7-22 faces against the surface after adaptation -> 0)
             fill = _fill_loop(loop, centroids, edge_set, pat_set, apex)
-            if fill is not None and not _hole_is_opening(fill, lp, centroids, tree, labels, used):
+            if fill is not None:
+                if _hole_is_opening(fill, lp, centroids, tree, labels, used):
+                    # that fill, across the hole the other way, finds a gap
+                    # in the data: an opening after all
+                    kept_open.add(tuple(sorted(loop)))
+                    openings.add(tuple(sorted(loop)))
+                    continue
                 tris = fill
             added.extend(tris)
             for a, b, cc in tris:
