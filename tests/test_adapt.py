@@ -127,7 +127,8 @@ def test_fold_kernels_match_numpy_reference(cl_device, fan_mesh):
     was = rng.random(len(f)) < 0.1
     # the step's start: a few faces squeezed flatter than they end (a
     # collapse only where Q drops below Q_MIN during the step)
-    from topoest_cl.adapt import Q_MIN, _quality
+    from topoest_cl.adapt import Q_MIN
+    from topoest_cl.report import triangle_quality as _quality
 
     x0 = x.copy()
     squeeze = rng.choice(len(f), 40, replace=False)

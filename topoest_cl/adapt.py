@@ -47,7 +47,7 @@ import numpy as np
 
 from . import device as _device
 from . import progress
-from .report import triangle_angles
+from .report import triangle_angles, triangle_quality
 from .topology import edges_of, face_adjacency, unique1d
 
 
@@ -322,13 +322,6 @@ def project_nodes_reference(q, fit, x_prev, n_prev, fixed):
 Q_MIN = 0.1
 
 
-def _quality(x: np.ndarray, f: np.ndarray) -> np.ndarray:
-    p = x[f]
-    l2 = ((p[:, 1] - p[:, 0]) ** 2).sum(1) + ((p[:, 2] - p[:, 1]) ** 2).sum(1) + ((p[:, 0] - p[:, 2]) ** 2).sum(1)
-    fn = np.linalg.norm(_face_normals(x, f), axis=1)
-    return np.where(l2 > 0, 2.0 * np.sqrt(3.0) * fn / np.where(l2 > 0, l2, 1.0), 0.0)
-
-
 def fold_check_reference(x, nrm, f, ref, was, x_prev=None, q_min: float = Q_MIN):
     """NumPy reference of ``fold_check``: ``fold`` and ``against`` ``(T,) bool``;
     ``x_prev``: positions before the step (None: no collapse test)."""
@@ -336,8 +329,8 @@ def fold_check_reference(x, nrm, f, ref, was, x_prev=None, q_min: float = Q_MIN)
     against = _against(fn, f, nrm)
     fold = ((fn * ref).sum(axis=1) <= 0) | (against & ~was.astype(bool))
     if x_prev is not None:
-        q = _quality(x, f)
-        fold |= (q < q_min) & (q < _quality(x_prev, f))
+        q = triangle_quality(x, f)
+        fold |= (q < q_min) & (q < triangle_quality(x_prev, f))
     return fold, against
 
 

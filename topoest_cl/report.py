@@ -21,16 +21,23 @@ def triangle_angles(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
     return out
 
 
+def triangle_quality(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
+    """Q = 4 sqrt(3) A / (l1^2 + l2^2 + l3^2) per face ``(T,)`` (1 for an
+    equilateral triangle, 0 for a degenerate one)."""
+    v, f = np.asarray(vertices, np.float64), np.asarray(faces, np.int64)
+    p = v[f]
+    area = 0.5 * np.linalg.norm(np.cross(p[:, 1] - p[:, 0], p[:, 2] - p[:, 0]), axis=1)
+    l2 = ((p[:, 1] - p[:, 0]) ** 2).sum(1) + ((p[:, 2] - p[:, 1]) ** 2).sum(1) + ((p[:, 0] - p[:, 2]) ** 2).sum(1)
+    return np.where(l2 > 0, 4.0 * np.sqrt(3.0) * area / np.where(l2 > 0, l2, 1.0), 0.0)
+
+
 def quality(vertices: np.ndarray, faces: np.ndarray) -> dict[str, float]:
     """Angle statistics: share of angles in [45, 75] degrees, smallest and
     largest angle, mean Q = 4 sqrt(3) A / (l1^2 + l2^2 + l3^2) (1 for an
     equilateral triangle), and the share of interior vertices of valence 6."""
     v, f = np.asarray(vertices, np.float64), np.asarray(faces, np.int64)
     ang = triangle_angles(v, f)
-    p = v[f]
-    area = 0.5 * np.linalg.norm(np.cross(p[:, 1] - p[:, 0], p[:, 2] - p[:, 0]), axis=1)
-    l2 = ((p[:, 1] - p[:, 0]) ** 2).sum(1) + ((p[:, 2] - p[:, 1]) ** 2).sum(1) + ((p[:, 0] - p[:, 2]) ** 2).sum(1)
-    q = 4.0 * np.sqrt(3.0) * area / l2
+    q = triangle_quality(v, f)
     from .topology import edges_of
 
     e, c, _ = edges_of(f)
