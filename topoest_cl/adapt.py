@@ -222,7 +222,7 @@ def _tangent_step(x: np.ndarray, onrm: np.ndarray, ids: np.ndarray, indptr: np.n
     return dx - (dx * onrm[ids]).sum(axis=1, keepdims=True) * onrm[ids]
 
 
-def _untangle(x, f, onrm, indptr, nbr, on_border, project, rounds: int = 30):
+def _untangle(x, f, onrm, indptr, nbr, on_border, project, fold=None, rounds: int = 30):
     """Unfold faces that the topology stage left against the surface: nodes
     of folded faces (not on the border) move to the mean of their neighbours
     in their tangent plane and back onto the surface (after a third of the
@@ -231,8 +231,9 @@ def _untangle(x, f, onrm, indptr, nbr, on_border, project, rounds: int = 30):
     no gain: the best state is kept); a move that would shrink an
     unfolded face below 1 % of its area is not made (repeated means can
     pull a whole region into one point).  Returns positions, oriented normals and the
-    number of faces turned over (unfolded)."""
-    fold = _folded(x, f, onrm)
+    number of faces turned over (unfolded); ``fold``: the folded faces at
+    the start, if already at hand."""
+    fold = _folded(x, f, onrm) if fold is None else fold
     if not fold.any():
         return x, onrm, 0
     fn0 = _face_normals(x, f)
@@ -657,7 +658,7 @@ def adapt(
         return p - centre, n
 
     fan_folded = _folded(x, f, onrm)
-    x, nrm, unfolded = _untangle(x, f, onrm, indptr, nbr, on_border, project_once)
+    x, nrm, unfolded = _untangle(x, f, onrm, indptr, nbr, on_border, project_once, fan_folded)
     # orientation reference: a fold turns a face against it (its normal at
     # the start, or after unfolding for the faces the unfolding turned over)
     ref = _face_normals(x, f)
