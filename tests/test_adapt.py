@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from types import SimpleNamespace
+
 import numpy as np
 import pytest
 
@@ -185,9 +187,9 @@ def test_sliver_pass_lifts_the_smallest_angles(bunny_points):
     """The springs leave a few slivers (a node held by the fold guard, two
     junctions close together on a sharp bend); the sliver pass moves their
     nodes only where the smallest angle around them grows.  Measured at K =
-    800, seed 0: 2 triangles under 20 degrees and a smallest angle of 1.1
-    without it, none and 24.6 with it, one node moved (the pass that only
-    tried steps towards the neighbours' mean left 15.1 there)."""
+    800, seed 0: a smallest angle of 1.7 without it and 20.2 with it (1.1
+    and 24.6 before the surface's normal repair; the pass that only tried
+    steps towards the neighbours' mean left 15.1 there)."""
     from topoest_cl.report import triangle_angles
     from topoest_cl.normals import point_normals
 
@@ -200,10 +202,16 @@ def test_sliver_pass_lifts_the_smallest_angles(bunny_points):
     assert ma.min() > mb.min() + 5 and (ma < 20).sum() <= max(1, (mb < 20).sum() // 3)
     moved = np.linalg.norm(a.vertices - b.vertices, axis=1) > 0
     assert moved.sum() <= 3 * a.slivers_relaxed + 10  # local: only around the slivers (and their fold guards)
-    # the same faces, none folded
+    # the same faces, none folded; a face the two runs orient differently is
+    # one the unfolding left against the surface and the sliver pass turned
+    # (1 with the thin-part normal repair of the surface)
+    from topoest_cl.normals import mesh_normals
+
+    truth = mesh_normals(*io.read_mesh(data_file("stanford-bunny.obj")))
+    against = [faces_against(SimpleNamespace(vertices=x.vertices, faces=r.faces), bunny_points, truth) for x in (a, b)]
     n0 = np.cross(*(b.vertices[r.faces[:, j]] - b.vertices[r.faces[:, 0]] for j in (1, 2)))
     n1 = np.cross(*(a.vertices[r.faces[:, j]] - a.vertices[r.faces[:, 0]] for j in (1, 2)))
-    assert ((n0 * n1).sum(1) > 0).all()
+    assert against[0] == 0 and ((n0 * n1).sum(1) <= 0).sum() <= against[1]
 
 
 def test_kernel_and_reference_runs_agree(fan_mesh):

@@ -92,21 +92,26 @@ def plate():
 
 def test_thin_plate_rim_makes_no_spikes(plate):
     """Every vertex on the plate's box (within 3 % of its thickness), fan
-    mesh and adapted.  Quadrics fitted to the rim's points (a strip one
-    unit wide, or a line of them) had coefficients of 100 on a radius of
-    0.7 and put a patch centre 25 units off the plate at K = 400."""
+    mesh and adapted, neither off it nor inside.  Quadrics fitted to the
+    rim's points (a strip one unit wide, or a line of them) had
+    coefficients of 100 on a radius of 0.7 and put a patch centre 25 units
+    off the plate at K = 400; fits through both faces (patches wrapping the
+    rim) put 182 fan vertices on the mid-plane, half the thickness inside."""
     for it in (0, 50):
         x = estimate(plate, 400, adapt_iterations=it).vertices
         off = np.maximum(np.abs(x[:, 2]) - 0.5, 0) + np.maximum(np.abs(x[:, :2]).max(axis=1) - 50, 0)
-        assert off.max() < 0.03, it
+        inside = np.maximum(np.minimum(0.5 - np.abs(x[:, 2]), 50 - np.abs(x[:, :2]).max(axis=1)), 0)
+        assert off.max() < 0.03 and inside.max() < 0.03, it
 
 
-@pytest.mark.parametrize("k, most", [(100, 0), (800, 1)])
+@pytest.mark.parametrize("k, most", [(100, 0), (200, 0), (800, 0)])
 def test_thin_plate_faces_follow_the_box(plate, k, most):
     """Faces against the box's exact normals after adaptation: measured 0
-    at K = 100 and 1 at K = 800 (a face on the top by a corner, where the
-    nodes' normals point to both sides); 1 and 29 before the rim's fits
-    were kept from running off."""
+    at K = 100, 200 and 800 (seed 0); 1 and 29 at K = 100 and 800 before
+    the rim's fits were kept from running off, 1 at K = 800 before they
+    were kept to one face of the plate.  Near the corners, where patches
+    wrap the rim round two sides, up to 5 remain at other K and seeds
+    (K = 100 to 1500, seeds 0-2: 28 faces in all, 74 before)."""
     from test_adapt import faces_against
 
     d = np.stack([0.5 - plate[:, 2], plate[:, 2] + 0.5, plate[:, 0] + 50, 50 - plate[:, 0], plate[:, 1] + 50, 50 - plate[:, 1]], 1)

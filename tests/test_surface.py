@@ -104,3 +104,26 @@ def test_smooth_fits_keep_their_quadric():
     b = io.read_points(data_file("stanford-bunny.obj"))
     _, _, _, _, c, _ = PointSurface(b, point_normals(b))._fit(b[::10], None, None, 16)
     assert (np.abs(c[:, :3]).sum(axis=1) == 0).mean() < 0.002
+
+
+def test_thin_plate_graph_keeps_its_faces_apart():
+    """No graph edge joins the two faces of a 100 x 100 x 1 plate away from
+    its rim: a PCA normal whose neighbours reach the other face is repaired
+    first (10 such edges before, and a region of the top glued to the
+    bottom); the data files' normals are left as they are."""
+    from scipy.spatial import cKDTree
+
+    from topoest_cl.surface import repair_normals
+
+    p = shapes.thin_plate(200_000)
+    raw = point_normals(p)
+    s = PointSurface(p, raw)
+    a, b = s.edges[:, 0], s.edges[:, 1]
+    inner = (np.abs(p[a, :2]).max(axis=1) < 49) & (np.abs(p[b, :2]).max(axis=1) < 49)
+    assert not (inner & (np.sign(p[a, 2]) != np.sign(p[b, 2]))).any()
+    assert (np.abs((s.normals * raw).sum(axis=1)) < 0.9).sum() > 0
+    for name in ("fandisk.obj", "bun000.ply"):  # a strip face two samples wide; a real scan's noise
+        v = io.read_points(data_file(name))
+        n = point_normals(v)
+        nb = cKDTree(v).query(v, 17)[1][:, 1:]
+        assert np.array_equal(repair_normals(n, nb), n), name

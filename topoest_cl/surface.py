@@ -44,6 +44,30 @@ class Surface:
         raise NotImplementedError
 
 
+def repair_normals(normals: np.ndarray, nb: np.ndarray, agree: float = 0.7, share: float = 0.75, consistent: float = 0.9) -> np.ndarray:
+    """Unit normals ``(n, 3)`` with the outliers replaced: a normal more than
+    45 degrees (``|cos| < agree``) from ``share`` of its neighbours' ``nb (n,
+    k)`` takes their principal direction (unoriented).  A PCA normal whose
+    neighbours reach the other side of a thin part tilts by up to 70
+    degrees; then the graph keeps edges across the part (a 100 x 100 x 1
+    plate: 10 edges between its faces, a region of the top sheet glued to
+    the bottom and 41 faces upside down at K = 200).  A 90-degree crease
+    keeps its normals: they sit 45 degrees from both sides."""
+    dots = np.abs(np.einsum("nk,nmk->nm", normals, normals[nb]))
+    bad = np.flatnonzero((dots < agree).mean(axis=1) >= share)
+    if bad.size == 0:
+        return normals
+    nn = normals[nb[bad]]
+    vals, vecs = np.linalg.eigh(nn.transpose(0, 2, 1) @ nn)
+    # only where the neighbours agree among themselves (a flat sheet), not
+    # beside a crease: a fandisk point on a strip face two samples wide has
+    # the right normal and neighbours on both faces
+    sure = vals[:, 2] >= consistent * nb.shape[1]
+    out = normals.copy()
+    out[bad[sure]] = vecs[sure, :, 2]
+    return out
+
+
 def _workers(queries: int, k: int) -> int:
     """Threads for a KD-tree query of ``queries`` points, ``k`` neighbours
     each: they pay from about 2,000 neighbours in all (measured here on the
@@ -66,6 +90,7 @@ class PointSurface(Surface):
         # local sample spacing (n,): the rows come sorted, so the median is the middle
         m = dist.shape[1]
         self.spacing = dist[:, m // 2] if m % 2 else 0.5 * (dist[:, m // 2 - 1] + dist[:, m // 2])
+        self.normals = repair_normals(self.normals, nb)
         # an edge that runs along both normals crosses a thin part; one much
         # longer than both ends' spacing bridges a gap.  Per coordinate on
         # (rows, k) blocks that stay in cache (10^6 points: 2.3 -> 0.8 s here)
@@ -145,6 +170,7 @@ class PointSurface(Surface):
                 dist[short], nb[short], valid[short] = d4, n4, v4
             few = valid.sum(axis=1) < 6
             valid[few] = np.isfinite(dist[few])
+        valid = self._one_sheet(nb, valid)
         # keep the m nearest valid neighbours (a stable sort keeps distance order)
         if nb.shape[1] > m:
             pick = np.argsort(~valid, axis=1, kind="stable")[:, :m]
@@ -181,6 +207,27 @@ class PointSurface(Surface):
         reach = (np.abs(coef[:, :3]).sum(axis=1) * r + np.abs(coef[:, 3:5]).sum(axis=1)) * r + np.abs(coef[:, 5])
         coef[reach > r] = 0.0
         return mu, e1, e2, nrm, coef, rho
+
+    def _one_sheet(self, nb: np.ndarray, valid: np.ndarray, tangent_cut: float = 0.5) -> np.ndarray:
+        """Drop from ``valid (Q, m)`` the neighbours ``nb (Q, m)`` (nearest
+        valid one first) that lie across a thin part from the nearest: the
+        graph's edge cut, offset along both normals by more than
+        ``tangent_cut`` of the distance.  A fit through both sides of a thin
+        plate is its mid-plane: the fan mesh of a 100 x 100 x 1 plate had
+        182 vertices half the thickness inside (K = 400) and 5 faces upside
+        down where three patches wrapping its rim meet at a corner.  Queries
+        left with fewer than 6 neighbours keep them all."""
+        P = self.points[nb]
+        N = self.normals[nb]
+        ref = np.argmax(valid, axis=1)[:, None, None]
+        D = P - np.take_along_axis(P, ref, 1)
+        ln = np.linalg.norm(D, axis=2)
+        off_p = np.abs(np.einsum("qmk,qk->qm", D, np.take_along_axis(N, ref, 1)[:, 0, :]))
+        off_j = np.abs(np.einsum("qmk,qmk->qm", D, N))
+        keep = valid & ~((off_p > tangent_cut * ln) & (off_j > tangent_cut * ln))
+        few = keep.sum(axis=1) < 6
+        keep[few] = valid[few]
+        return keep
 
     @staticmethod
     def _evaluate(q: np.ndarray, mu, e1, e2, nrm, coef, rho) -> tuple[np.ndarray, np.ndarray]:
