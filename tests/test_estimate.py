@@ -206,30 +206,39 @@ def _mesh_holes(v: np.ndarray, f: np.ndarray) -> list[tuple[np.ndarray, float]]:
     return out
 
 
-@pytest.mark.parametrize("k, seed", [(800, 0), (800, 1)] + [(1500, s) for s in range(5)])
+@pytest.mark.parametrize("k, seed", [(k, s) for k in (400, 800, 1500) for s in range(5)])
 def test_bunny_points_keep_the_holes_wider_than_a_patch(k, seed):
     """The bunny's five base holes (from its mesh) are 0.64, 0.73, 0.77, 1.62
-    and 1.86 patch diameters wide at K = 800 (x 1.37 at K = 1500).  From the
-    points, each hole over 1.5 patches wide gives a border loop at its place;
-    the others are closed.  Measured with both fills of a hole judged (the
-    second, fold-free one, can find the gap the first missed): K = 1500 seeds
-    0-4 and K = 800 seeds 0, 1, 3 keep both wide holes; K = 800 seeds 2 and 4
-    keep one (none with the first fill alone), and holes 1.0-1.3 patches
-    wide (K = 400; K = 1500's third) are closed: not met there yet."""
+    and 1.86 patch diameters wide at K = 800 (x 0.71 at K = 400, x 1.37 at
+    K = 1500).  From the points, each hole over 1.1 patches wide gives a
+    border loop that passes within a patch of its rim (at K = 800 and 1500
+    one centred on it), and no input point is farther from the fan mesh
+    than 0.9 patches (K = 400) or 0.6 (K = 800).  Before the fills were
+    probed on a grid (not at their centroids alone) and an opening's
+    on-data part was filled, K = 800 kept both wide holes at 3 of 5 seeds,
+    K = 400 none, and K = 400 and 800 left strips of data between holes
+    unmeshed (up to 1.17 patches from the mesh).  Still closed: K = 1500's
+    1.05-wide slot (its probes reach 0.43 mean edges, the bound is 0.45)."""
+    from topoest_cl.metrics import point_to_mesh
+    from topoest_cl.polyhedron import _boundary_loops_list
+
     v, f = io.read_mesh(data_file("stanford-bunny.obj"))
     area = 0.5 * np.linalg.norm(np.cross(v[f[:, 1]] - v[f[:, 0]], v[f[:, 2]] - v[f[:, 0]]), axis=1).sum()
     patch = 2.0 * np.sqrt(area / k / np.pi)
     holes = _mesh_holes(v, f)
     assert len(holes) == 5
-    from topoest_cl.polyhedron import _boundary_loops_list
-
     r = estimate(v, k, seed=seed, adapt_iterations=0)
-    loops = [r.vertices[lp].mean(axis=0) for lp in _boundary_loops_list(r.faces)]
-    wide = [(mu, w) for mu, w in holes if w > 1.5 * patch]
+    loops = [r.vertices[lp] for lp in _boundary_loops_list(r.faces)]
+    wide = [(mu, w) for mu, w in holes if w > 1.1 * patch]
     assert len(wide) == 2
     for mu, w in wide:
-        assert loops and min(np.linalg.norm(c - mu) for c in loops) < max(patch, w)
-    assert len(loops) == 2
+        assert any(np.linalg.norm(lp - mu, axis=1).min() < 0.5 * w + patch for lp in loops)
+        if k >= 800:
+            assert min(np.linalg.norm(lp.mean(axis=0) - mu) for lp in loops) < max(patch, w)
+    if k <= 800:
+        assert np.abs(point_to_mesh(v, r.vertices, r.faces)).max() < (0.9 if k == 400 else 0.6) * patch
+    if k >= 800:
+        assert len(loops) == 2
 
 
 def test_refinement_keeps_the_input_meshs_genus():

@@ -271,6 +271,67 @@ def _fill_loop(
     return tris
 
 
+#: Probes of a fill triangle, barycentric ``(S, 3)``: the centroid first,
+#: then the grid of step 1/4 inside and on the edges (not the corners).
+_PROBES = np.array(
+    [[1 / 3, 1 / 3, 1 / 3]] + [[i / 4, j / 4, (4 - i - j) / 4] for i in range(5) for j in range(5 - i) if max(i, j, 4 - i - j) < 4]
+)
+
+#: A probe farther than this many mean loop edges from the data (in the
+#: fill's plane) is in a gap: the loop is an opening.  A gap 2 g wide
+#: against a mean edge of about 0.95 patch diameters: 0.45 opens holes
+#: from about 0.85 patches across.
+GAP_EDGE = 0.45
+
+
+def _probe_fill(
+    tris: list[tuple[int, int, int]],
+    loop: np.ndarray,
+    centroids: np.ndarray,
+    tree,
+    labels: np.ndarray,
+    used: np.ndarray,
+    strict: bool = False,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
+    """Probe the triangles ``tris`` that would fill the hole ``loop`` at
+    their centroids and edge mid-points ``(T, 4)``, each in its triangle's
+    plane: is it in a gap of the data (see :func:`_hole_is_opening`), is
+    the data there the loop's own (or a patch's without a junction)?  Also
+    the triangles' unit normals ``(T, 3)``.  None for collinear centroids."""
+    T = np.asarray(tris, np.int64)
+    nrm = np.cross(centroids[T[:, 1]] - centroids[T[:, 0]], centroids[T[:, 2]] - centroids[T[:, 0]])
+    ln_n = np.linalg.norm(nrm, axis=1, keepdims=True)
+    if (ln_n < 1e-300).any():
+        return None
+    nrm /= ln_n
+    # each triangle's centroid and the mid-points of its edges: a diagonal
+    # of the fill crosses the middle of the hole, where the centroids of a
+    # few large triangles do not reach (bunny points, K = 800, seed 4: a
+    # base hole 1.6 patches wide, its centroids 0.0048 from the data, under
+    # the bound 0.0049; its diagonals' mid-points 0.0068)
+    V = centroids[T]
+    cen = np.einsum("sj,tjk->tsk", _PROBES, V).reshape(-1, 3)
+    pn = np.repeat(nrm, len(_PROBES), axis=0)
+    kk = min(8, tree.n)
+    _, idx = tree.query(cen, kk)
+    idx = idx.reshape(len(cen), -1)
+    off = tree.data[idx] - cen[:, None, :]
+    tang = off - np.einsum("ekj,ej->ek", off, pn)[..., None] * pn[:, None, :]
+    gap = np.linalg.norm(tang, axis=2).min(axis=1)
+    ks = min(17, tree.n)
+    spacing = tree.query(tree.data[idx[:, 0]], ks)[0][:, ks // 2]
+    edge = np.linalg.norm(centroids[loop] - centroids[np.roll(loop, -1)], axis=1).mean()
+    in_gap = gap > np.maximum(1.5 * spacing, GAP_EDGE * edge)
+    if strict:
+        in_gap = gap > 1.5 * spacing
+    own = np.zeros(centroids.shape[0], bool)
+    own[loop] = True
+    own |= ~used
+    lab = labels[idx]
+    covered = ((lab >= 0) & own[np.maximum(lab, 0)]).any(axis=1)
+    return in_gap.reshape(len(T), -1), covered.reshape(len(T), -1), nrm
+
+
 def _hole_is_opening(
     tris: list[tuple[int, int, int]],
     loop: np.ndarray,
@@ -280,40 +341,51 @@ def _hole_is_opening(
     used: np.ndarray,
 ) -> bool:
     """Is a hole of the dual an opening of the data (to keep), judged by the
-    triangles that would fill it?  Their centroids are probed in their own
-    planes.  It is an opening if a centroid lies in a gap of the data
-    (farther from the input points than both 1.5 x the local sample spacing,
-    the median distance to 16 neighbours, and 0.35 x the hole's mean edge),
-    or if for most centroids none of the 8 nearest input points belongs to the loop's
-    own patches or to a patch without a junction: the data there is already
-    meshed (a disk's rim would be filled by a second copy of the disk).
-    Measured here: on the closed rocker arm at 10 points per patch, dual
-    holes came to at most 1.24 spacings and 0.8 edges, the bunny's base
-    holes to 1.8-2.8 spacings, an open cylinder's rim to 15."""
-    T = np.asarray(tris, np.int64)
-    cen = centroids[T].mean(axis=1)
-    nrm = np.cross(centroids[T[:, 1]] - centroids[T[:, 0]], centroids[T[:, 2]] - centroids[T[:, 0]])
-    ln_n = np.linalg.norm(nrm, axis=1, keepdims=True)
-    if (ln_n < 1e-300).any():
+    triangles that would fill it (:func:`_probe_fill`)?  It is an opening
+    if a probe lies in a gap of the data (farther from the input points
+    than both 1.5 x the local sample spacing, the median distance to 16
+    neighbours, and 0.35 x the hole's mean edge), or if for most centroids
+    none of the 8 nearest input points belongs to the loop's own patches or
+    to a patch without a junction: the data there is already meshed (a
+    disk's rim would be filled by a second copy of the disk).  Measured
+    here: on the closed rocker arm at 10 points per patch, dual holes came
+    to at most 1.24 spacings and 0.8 edges, the bunny's base holes to
+    1.8-2.8 spacings, an open cylinder's rim to 15."""
+    probe = _probe_fill(tris, loop, centroids, tree, labels, used)
+    if probe is None:
         return True  # collinear centroids: nothing to fill
-    nrm /= ln_n
-    kk = min(8, tree.n)
-    _, idx = tree.query(cen, kk)
-    idx = idx.reshape(len(cen), -1)
-    off = tree.data[idx] - cen[:, None, :]
-    tang = off - np.einsum("ekj,ej->ek", off, nrm)[..., None] * nrm[:, None, :]
-    gap = np.linalg.norm(tang, axis=2).min(axis=1)
-    ks = min(17, tree.n)
-    spacing = tree.query(tree.data[idx[:, 0]], ks)[0][:, ks // 2]
-    edge = np.linalg.norm(centroids[loop] - centroids[np.roll(loop, -1)], axis=1).mean()
-    if (gap > np.maximum(1.5 * spacing, 0.35 * edge)).any():
-        return True
-    own = np.zeros(centroids.shape[0], bool)
-    own[loop] = True
-    own |= ~used
-    lab = labels[idx]
-    covered = ((lab >= 0) & own[np.maximum(lab, 0)]).any(axis=1)
-    return bool(covered.mean() < 0.5)
+    in_gap, covered, _ = probe
+    return bool(in_gap.any() or covered[:, 0].mean() < 0.5)
+
+
+#: An opening of the dual with at least this many patches on its loop may
+#: hold data as well as the gap: :func:`_on_data_part` fills that part.
+PARTIAL_MIN = 8
+
+
+def _on_data_part(
+    tris: list[tuple[int, int, int]],
+    loop: np.ndarray,
+    centroids: np.ndarray,
+    normals: np.ndarray,
+    tree,
+    labels: np.ndarray,
+    used: np.ndarray,
+) -> list[tuple[int, int, int]]:
+    """The triangles of a fill of an opening that lie on the data: no probe
+    in a gap, every probe on the loop's own data, and the triangle within
+    45 degrees of its three patches' planes (a fill across a cylinder's rim
+    stands at right angles to them).  The bunny's base at K = 400 and 800
+    has four holes with strips of data between them; the dual's hole took
+    them all in, one loop of 26-36 patches, and left the strips unmeshed."""
+    probe = _probe_fill(tris, loop, centroids, tree, labels, used, strict=True)
+    if probe is None:
+        return []
+    in_gap, covered, nrm = probe
+    T = np.asarray(tris, np.int64)
+    flat = (np.abs(np.einsum("tk,tjk->tj", nrm, normals[T])) > np.cos(np.radians(45.0))).all(axis=1)
+    keep = ~in_gap.any(axis=1) & covered.all(axis=1) & flat
+    return [t for t, k in zip(tris, keep.tolist()) if k]
 
 
 def _dual_components(faces: np.ndarray, edges: np.ndarray, k: int) -> tuple[np.ndarray, np.ndarray]:
@@ -737,6 +809,8 @@ def build_dual(
     stats = {"proposed": int(uk.size), "agreed": int((votes >= 3).sum()), "filled": 0, "removed": 0, "hinges": 0, "rejoined": 0}
     kept_open: set[tuple[int, ...]] = set()  # holes left open (openings, or no fill found)
     openings: set[tuple[int, ...]] = set()  # holes judged openings of the data
+    partial_tried: set[tuple[int, ...]] = set()  # openings whose on-data part was filled once
+    partial_parents: list[frozenset[int]] = []  # their loops' patches
     pat_set = set(map(tuple, np.sort(pairs, axis=1).tolist()))
     for _ in range(max_rounds):
         changed = False
@@ -827,21 +901,42 @@ def build_dual(
             if tris is None:
                 kept_open.add(tuple(sorted(loop)))
                 continue
-            if _hole_is_opening(tris, lp, centroids, tree, labels, used):
-                kept_open.add(tuple(sorted(loop)))
-                openings.add(tuple(sorted(loop)))
-                continue
-            # the hole is to be filled: by ears that do not fold, where that
-            # fill also lies on the data (measured on the rocker arm points,
-            # K = 800: 7-22 faces against the surface after adaptation -> 0)
-            fill = _fill_loop(loop, centroids, edge_set, pat_set, apex)
-            if fill is not None:
-                if _hole_is_opening(fill, lp, centroids, tree, labels, used):
-                    # that fill, across the hole the other way, finds a gap
-                    # in the data: an opening after all
-                    kept_open.add(tuple(sorted(loop)))
-                    openings.add(tuple(sorted(loop)))
+            # the fill that goes in: ears that do not fold, where that fill
+            # also lies on the data (measured on the rocker arm points, K =
+            # 800: 7-22 faces against the surface after adaptation -> 0)
+            key = tuple(sorted(loop))
+            parent = next((pv for pv in partial_parents if pv.issuperset(loop)), None)
+            if parent is not None and len(parent) > len(loop):
+                # what a partial fill left of an opening: open where a probe
+                # is off the data (the loop's own edges are the fill's, longer
+                # than the opening's, and would close it by the rule below)
+                probe = _probe_fill(tris, lp, centroids, tree, labels, used, strict=True)
+                if probe is None or probe[0].any():
+                    kept_open.add(key)
+                    openings.add(key)
                     continue
+            partial = len(loop) >= PARTIAL_MIN and key not in partial_tried
+            opening = _hole_is_opening(tris, lp, centroids, tree, labels, used)
+            fill = _fill_loop(loop, centroids, edge_set, pat_set, apex) if partial or not opening else None
+            # an opening if either fill finds a gap in the data (the second,
+            # across the hole the other way, can find one the first missed)
+            if opening or (fill is not None and _hole_is_opening(fill, lp, centroids, tree, labels, used)):
+                if partial:
+                    # a large opening may hold data beside its gap: that part
+                    # is filled, and the holes left are judged in turn
+                    partial_tried.add(key)
+                    part = _on_data_part(fill or tris, lp, centroids, normals, tree, labels, used)
+                    if part and len(part) < len(fill or tris):
+                        stats["partial_fills"] = stats.get("partial_fills", 0) + 1
+                        partial_parents.append(frozenset(loop))
+                        added.extend(part)
+                        for a, b, cc in part:
+                            edge_set.update({(min(a, b), max(a, b)), (min(b, cc), max(b, cc)), (min(a, cc), max(a, cc))})
+                        continue
+                kept_open.add(key)
+                openings.add(key)
+                continue
+            if fill is not None:
                 tris = fill
             added.extend(tris)
             for a, b, cc in tris:
