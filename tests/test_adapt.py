@@ -241,6 +241,9 @@ def test_rest_lengths_are_renewed_every_few_steps(fan_mesh):
     for bad in (-1, 2.5, True):
         with pytest.raises(ValueError, match="rest_every"):
             adapt(v, f, surf, rest_every=bad)
+    for bad in (0, -3, 1.5):
+        with pytest.raises(ValueError, match="refresh_every must be a positive integer"):
+            adapt(v, f, surf, refresh_every=bad)
 
 
 def test_adaptation_converges_and_stays_on_the_surface(fan_mesh):

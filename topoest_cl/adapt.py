@@ -592,7 +592,7 @@ def adapt(
     dt: float = 0.05,
     device: "_device.Device | str | None" = None,
     use_kernel: bool = True,
-    refresh_every: int = 10,
+    refresh_every: int = 25,
     sliver_deg: float = 20.0,
     rest_every: int = 10,
 ) -> AdaptResult:
@@ -600,13 +600,16 @@ def adapt(
     ``surface`` (a :mod:`surface` object: ``project_with_normals``) for
     ``iterations`` steps; ``use_kernel=False`` runs the NumPy reference.
     ``rest_every``: rest lengths are recomputed (eqs. 11-12) from the
-    current mesh every so many steps; 0 keeps the initial ones."""
+    current mesh every so many steps; 0 keeps the initial ones.
+    ``refresh_every``: each node's nearest input sample (whose fit it is
+    projected onto) and the border's directions are found again every so
+    many steps."""
     for name, val in (("m", m), ("gamma", gamma), ("c", c), ("dt", dt)):
         if not np.isfinite(val) or val < 0 or (name in ("m", "dt") and val == 0):
             raise ValueError(f"{name} must be a positive number, got {val}")
-    for name, val in (("iterations", iterations), ("rest_every", rest_every)):
-        if isinstance(val, bool) or int(val) != val or val < 0:
-            raise ValueError(f"{name} must be a non-negative integer, got {val}")
+    for name, val in (("iterations", iterations), ("rest_every", rest_every), ("refresh_every", refresh_every)):
+        if isinstance(val, bool) or int(val) != val or val < (1 if name == "refresh_every" else 0):
+            raise ValueError(f"{name} must be a {'positive' if name == 'refresh_every' else 'non-negative'} integer, got {val}")
     t0 = time.perf_counter()
     f = np.asarray(faces, np.int64)
     x0 = np.asarray(vertices, np.float64)
@@ -688,7 +691,9 @@ def adapt(
     for it in range(int(iterations)):
         # the nearest-sample search is refreshed every few steps: nodes move
         # little per step (bunny, K = 800 and 1,500: the same angles, Q and
-        # mean distance to 0.1 % with a refresh every 1, 5 or 10 steps)
+        # mean distance to 0.1 % with a refresh every 1, 5 or 10 steps; at
+        # 25, angles in [45, 75] 0.1 % fewer, mean input distance 1-1.5 %
+        # lower, 13 ms less at K = 1,500, of 93)
         refresh = it % refresh_every == 0
         if steps is not None:
             kern.run(steps.xb[steps.cur], steps.nb[steps.cur], steps.xs, c, gamma, m, dt)
