@@ -251,6 +251,28 @@ def test_refinement_keeps_the_input_meshs_genus():
     assert r.stats["patches_refined"] > 0
 
 
+@pytest.mark.parametrize("k, far", [(100, 0.07), (400, 0.03)])
+def test_a_small_separate_piece_of_the_data_is_meshed(k, far):
+    """bun000 holds a separate piece of 388 points (2 % of a patch at K =
+    100).  Its patches got no junction and, being on the data's border,
+    were taken for a ragged edge and not refined: 388 points unmeshed at K
+    = 100 and 400, 12.4 % of the diagonal from the mesh.  Now a piece with
+    no meshed patch is refined: measured 6.3 % and 2.3 % of the diagonal."""
+    from topoest_cl.metrics import point_to_mesh
+    from topoest_cl.surface import PointSurface
+
+    p = io.read_points(data_file("bun000.ply"))
+    from topoest_cl.normals import point_normals
+
+    _, comp = PointSurface(p, point_normals(p)).components()
+    piece = comp == np.argmin(np.bincount(comp))
+    assert piece.sum() == 388
+    r = estimate(p, k)
+    assert r.stats["unmeshed_points"] == 0 and r.stats["components"] == 3
+    d = np.abs(point_to_mesh(p, r.vertices, r.faces)) / np.linalg.norm(np.ptp(p, axis=0))
+    assert d[piece].max() < far
+
+
 @pytest.mark.parametrize("k", [50, 200])
 def test_single_range_view_stays_open(k):
     r = estimate(data_file("bun000.ply"), k)

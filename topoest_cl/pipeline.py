@@ -378,6 +378,18 @@ def _on_data_border(surface: Surface, labels: np.ndarray, which: np.ndarray) -> 
     return out
 
 
+def _unmeshed_pieces(surface: Surface, labels: np.ndarray, kept: np.ndarray, k: int) -> np.ndarray:
+    """``(k,) bool``: patches on a connected piece of the data's graph
+    where no patch got a mesh vertex."""
+    _, comp = surface.components()
+    m = labels >= 0
+    meshed = np.zeros(int(comp.max()) + 1, bool)
+    meshed[comp[m][kept[labels[m]]]] = True
+    out = np.zeros(k, bool)
+    out[labels[m][~meshed[comp[m]]]] = True
+    return out
+
+
 def _coarse_patches(part_labels: np.ndarray, sub_labels: np.ndarray, kept: np.ndarray, edges: np.ndarray) -> np.ndarray:
     """Partition patches to split: those holding points of a (sub)patch that
     got no mesh vertex, with their neighbours in the point graph."""
@@ -469,6 +481,14 @@ def _mesh(
     on_rim = dual.opening if dual.opening is not None else np.zeros(kk, bool)
     deg = np.bincount(pairs.reshape(-1), minlength=kk)
     ragged = _on_data_border(surface, labels, ~kept & ((deg <= 2) | on_rim))
+    if (ragged | by_opening).any():
+        # a piece of the data with no meshed patch at all is not a ragged
+        # edge (no neighbour takes its points): it is refined (bun000, K =
+        # 400: a separate piece of 388 points in two patches was left
+        # unmeshed, 12.4 % of the diagonal from the mesh)
+        island = _unmeshed_pieces(surface, labels, kept, kk)
+        ragged &= ~island
+        by_opening &= ~island
     coarse = _coarse_patches(part.labels, labels, kept | by_opening | ragged, surface.edges)
     if not kept.all():
         labels = _merge_unused(labels, kept, pairs, support)
