@@ -255,6 +255,17 @@ def test_adaptation_converges_and_stays_on_the_surface(fan_mesh):
     assert np.abs(r - 1).max() < 2e-3
 
 
+def test_adapted_nodes_end_on_the_fit_of_their_nearest_sample(bunny_points):
+    """The nearest samples are found again 5 steps before the end, so the
+    nodes end on the quadric of the sample nearest them: bunny, K = 800,
+    largest gap 0.055 % of the diagonal (0.40 % with the last refresh at
+    step 25 of 50)."""
+    surf = PointSurface(bunny_points, point_normals(bunny_points))
+    r = estimate(bunny_points, 800)
+    gap = np.linalg.norm(surf.project_with_normals(r.vertices)[0] - r.vertices, axis=1)
+    assert gap.max() < 1e-3 * np.linalg.norm(np.ptp(bunny_points, axis=0))
+
+
 def test_border_nodes_slide_along_the_border():
     """On a disk (border: the unit circle) border nodes move along the border,
     stay on it, keep their order, hold still at corners, and the border's

@@ -322,6 +322,9 @@ def project_nodes_reference(q, fit, x_prev, n_prev, fixed):
 #: squeezed to 178 degrees on a crease).
 Q_MIN = 0.1
 
+#: The nearest samples are found once more this many steps before the end.
+FINAL_REFRESH = 5
+
 
 def fold_check_reference(x, nrm, f, ref, was, x_prev=None, q_min: float = Q_MIN):
     """NumPy reference of ``fold_check``: ``fold`` and ``against`` ``(T,) bool``;
@@ -694,7 +697,11 @@ def adapt(
         # mean distance to 0.1 % with a refresh every 1, 5 or 10 steps; at
         # 25, angles in [45, 75] 0.1 % fewer, mean input distance 1-1.5 %
         # lower, 13 ms less at K = 1,500, of 93)
-        refresh = it % refresh_every == 0
+        # and once more a few steps before the end, so that the nodes end on
+        # the fits of the samples nearest them (rocker arm points, K = 200:
+        # mean vertex distance to its mesh 0.083 % of the diagonal with the
+        # last refresh at step 25 of 50)
+        refresh = it % refresh_every == 0 or it == iterations - FINAL_REFRESH
         if steps is not None:
             kern.run(steps.xb[steps.cur], steps.nb[steps.cur], steps.xs, c, gamma, m, dt)
             if on_device and refresh:
