@@ -294,21 +294,23 @@ def _probe_fill(
     strict: bool = False,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
     """Probe the triangles ``tris`` that would fill the hole ``loop`` at
-    their centroids and edge mid-points ``(T, 4)``, each in its triangle's
-    plane: is it in a gap of the data (see :func:`_hole_is_opening`), is
-    the data there the loop's own (or a patch's without a junction)?  Also
-    the triangles' unit normals ``(T, 3)``.  None for collinear centroids."""
+    the points :data:`_PROBES` ``(T, S)``, each in its triangle's plane: is
+    it in a gap of the data (see :func:`_hole_is_opening`; ``strict``: more
+    than 1.5 of its nearest point's spacings off the data, the test of
+    :func:`_on_data_part`), is the data there the loop's own (or a patch's
+    without a junction)?  Also the triangles' unit normals ``(T, 3)``.
+    None for collinear centroids."""
     T = np.asarray(tris, np.int64)
     nrm = np.cross(centroids[T[:, 1]] - centroids[T[:, 0]], centroids[T[:, 2]] - centroids[T[:, 0]])
     ln_n = np.linalg.norm(nrm, axis=1, keepdims=True)
     if (ln_n < 1e-300).any():
         return None
     nrm /= ln_n
-    # each triangle's centroid and the mid-points of its edges: a diagonal
-    # of the fill crosses the middle of the hole, where the centroids of a
-    # few large triangles do not reach (bunny points, K = 800, seed 4: a
-    # base hole 1.6 patches wide, its centroids 0.0048 from the data, under
-    # the bound 0.0049; its diagonals' mid-points 0.0068)
+    # a grid over each triangle, not its centroid alone: a diagonal of the
+    # fill crosses the middle of the hole, where the centroids of a few
+    # large triangles do not reach (bunny points, K = 800, seed 4: a base
+    # hole 1.6 patches wide, its centroids 0.0048 from the data, under the
+    # bound 0.0049; its diagonals' mid-points 0.0068)
     V = centroids[T]
     cen = np.einsum("sj,tjk->tsk", _PROBES, V).reshape(-1, 3)
     pn = np.repeat(nrm, len(_PROBES), axis=0)
@@ -344,13 +346,14 @@ def _hole_is_opening(
     triangles that would fill it (:func:`_probe_fill`)?  It is an opening
     if a probe lies in a gap of the data (farther from the input points
     than both 1.5 x the local sample spacing, the median distance to 16
-    neighbours, and 0.35 x the hole's mean edge), or if for most centroids
+    neighbours, and :data:`GAP_EDGE` x the hole's mean edge), or if for most centroids
     none of the 8 nearest input points belongs to the loop's own patches or
     to a patch without a junction: the data there is already meshed (a
     disk's rim would be filled by a second copy of the disk).  Measured
-    here: on the closed rocker arm at 10 points per patch, dual holes came
-    to at most 1.24 spacings and 0.8 edges, the bunny's base holes to
-    1.8-2.8 spacings, an open cylinder's rim to 15."""
+    here (centroids only, before the grid): on the closed rocker arm at 10
+    points per patch, dual holes came to at most 1.24 spacings and 0.8
+    edges, the bunny's base holes to 1.8-2.8 spacings, an open cylinder's
+    rim to 15."""
     probe = _probe_fill(tris, loop, centroids, tree, labels, used)
     if probe is None:
         return True  # collinear centroids: nothing to fill
@@ -770,6 +773,12 @@ def _valence_flips(
     return np.sort(faces, axis=1), total
 
 
+def _add_edges(edge_set: set[tuple[int, int]], tris: list[tuple[int, int, int]]) -> None:
+    """Add the edges of ``tris`` to ``edge_set`` (sorted pairs)."""
+    for a, b, c in tris:
+        edge_set.update({(min(a, b), max(a, b)), (min(b, c), max(b, c)), (min(a, c), max(a, c))})
+
+
 def build_dual(
     centroids: np.ndarray,
     normals: np.ndarray,
@@ -901,9 +910,6 @@ def build_dual(
             if tris is None:
                 kept_open.add(tuple(sorted(loop)))
                 continue
-            # the fill that goes in: ears that do not fold, where that fill
-            # also lies on the data (measured on the rocker arm points, K =
-            # 800: 7-22 faces against the surface after adaptation -> 0)
             key = tuple(sorted(loop))
             parent = next((pv for pv in partial_parents if pv.issuperset(loop)), None)
             if parent is not None and len(parent) > len(loop):
@@ -917,6 +923,9 @@ def build_dual(
                     continue
             partial = len(loop) >= PARTIAL_MIN and key not in partial_tried
             opening = _hole_is_opening(tris, lp, centroids, tree, labels, used)
+            # the fill that goes in: ears that do not fold, where that fill
+            # also lies on the data (measured on the rocker arm points, K =
+            # 800: 7-22 faces against the surface after adaptation -> 0)
             fill = _fill_loop(loop, centroids, edge_set, pat_set, apex) if partial or not opening else None
             # an opening if either fill finds a gap in the data (the second,
             # across the hole the other way, can find one the first missed)
@@ -930,8 +939,7 @@ def build_dual(
                         stats["partial_fills"] = stats.get("partial_fills", 0) + 1
                         partial_parents.append(frozenset(loop))
                         added.extend(part)
-                        for a, b, cc in part:
-                            edge_set.update({(min(a, b), max(a, b)), (min(b, cc), max(b, cc)), (min(a, cc), max(a, cc))})
+                        _add_edges(edge_set, part)
                         continue
                 kept_open.add(key)
                 openings.add(key)
@@ -939,8 +947,7 @@ def build_dual(
             if fill is not None:
                 tris = fill
             added.extend(tris)
-            for a, b, cc in tris:
-                edge_set.update({(min(a, b), max(a, b)), (min(b, cc), max(b, cc)), (min(a, cc), max(a, cc))})
+            _add_edges(edge_set, tris)
         if added:
             faces = np.concatenate([faces, np.array(added, np.int64)])
             fvotes = np.concatenate([fvotes, np.zeros(len(added), np.int64)])

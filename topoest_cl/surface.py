@@ -214,9 +214,9 @@ class PointSurface(Surface):
         graph's edge cut, offset along both normals by more than
         ``tangent_cut`` of the distance.  A fit through both sides of a thin
         plate is its mid-plane: the fan mesh of a 100 x 100 x 1 plate had
-        182 vertices half the thickness inside (K = 400) and 5 faces upside
-        down where three patches wrapping its rim meet at a corner.  Queries
-        left with fewer than 6 neighbours keep them all."""
+        182 vertices half the thickness inside (K = 400; none now), where
+        patches wrap its rim.  Queries left with fewer than 6 neighbours
+        keep them all."""
         P = self.points[nb]
         N = self.normals[nb]
         ref = np.argmax(valid, axis=1)[:, None, None]
