@@ -439,6 +439,21 @@ def test_every_data_file_at_every_resolution(name, mode, k):
     assert_cts(estimate((v, f) if mode == "mesh" else v, k), genus=genus, loops=loops)
 
 
+@pytest.mark.parametrize("name, genus", [("rocker-arm.obj", 1), ("fandisk.obj", 0)])
+def test_closed_point_clouds_stay_closed_at_every_seed(name, genus):
+    """The hole rules on closed data, K = 200 to 1000 (fandisk to 800),
+    seeds 0-4: no border loop, the right genus (measured: all 40 closed;
+    the rocker arm at K = 800, seed 3 had a false loop before the fills
+    were probed on a grid; bounds of 0.38 mean edges, or 0.3 for holes on
+    the data's border, opened false loops at up to 13 of the 20 rocker
+    runs)."""
+    v = io.read_points(data_file(name))
+    for k in (200, 400, 800, 1000 if genus else 100):
+        for seed in range(5):
+            r = estimate(v, k, seed=seed, adapt_iterations=0)
+            assert (r.stats["genus"], r.stats["boundary_loops"]) == (genus, 0), (k, seed)
+
+
 @pytest.mark.parametrize("k, seed", [(800, 1), (800, 2), (1000, 0)])
 def test_rocker_arm_points_closed_at_ten_points_per_patch(k, seed):
     """At K = 800 (12 points per patch, anisotropic sampling, sharp rims) the
