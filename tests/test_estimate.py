@@ -346,6 +346,17 @@ def test_property_torus_and_disk(k, seed):
     assert_cts(estimate(shapes.disk(8000, seed=seed % 3), min(k, 600), seed=seed), genus=0, loops=1)
 
 
+@pytest.mark.parametrize("k, seed", [(1130, 43326), (1129, 93664), (1173, 78139), (1237, 97745), (1281, 65332), (1161, 93913)])
+def test_sampling_gaps_of_a_sparse_torus_are_not_openings(k, seed):
+    """A torus of 16,000 points at 12-14 points per patch: a probe of a
+    fill came 1.13-1.26 median spacings from the data, and with the bound
+    taken at each probe's nearest point (1.5 of its spacing) a dual hole
+    was kept open (found exploring, 6 of 628 random draws; the first also
+    before the grid probes).  Every case closed now; the bunny's real holes
+    reach 2.67-3.91 median spacings."""
+    assert_cts(estimate(shapes.torus(), k, seed=seed, adapt_iterations=0), genus=1, loops=0)
+
+
 def test_a_local_twist_of_the_dual_costs_one_face():
     """Found by the property test above, exploring: the open cylinder at
     K = 530, seed 22995 (15 points per patch) had a dual with one twist by

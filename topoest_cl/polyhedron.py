@@ -283,6 +283,10 @@ _PROBES = np.array(
 #: from about 0.85 patches across.
 GAP_EDGE = 0.45
 
+#: ... and more than 1.5 spacings of the probe's nearest point and this
+#: many of the median over the probes.
+GAP_SPACING = 2.0
+
 
 def _probe_fill(
     tris: list[tuple[int, int, int]],
@@ -323,9 +327,14 @@ def _probe_fill(
     ks = min(17, tree.n)
     spacing = tree.query(tree.data[idx[:, 0]], ks)[0][:, ks // 2]
     edge = np.linalg.norm(centroids[loop] - centroids[np.roll(loop, -1)], axis=1).mean()
-    in_gap = gap > np.maximum(1.5 * spacing, GAP_EDGE * edge)
     if strict:
         in_gap = gap > 1.5 * spacing
+    else:
+        # also against the median spacing over all probes: the sampling's
+        # own gaps on a torus at 14 points per patch came to 1.53-1.74
+        # spacings of the probe's nearest point but 1.13-1.26 of the median,
+        # the bunny's base holes to 2.2-3.5 and 2.67-3.91
+        in_gap = gap > np.maximum(np.maximum(1.5 * spacing, GAP_SPACING * np.median(spacing)), GAP_EDGE * edge)
     own = np.zeros(centroids.shape[0], bool)
     own[loop] = True
     own |= ~used
@@ -929,18 +938,25 @@ def build_dual(
             fill = _fill_loop(loop, centroids, edge_set, pat_set, apex) if partial or not opening else None
             # an opening if either fill finds a gap in the data (the second,
             # across the hole the other way, can find one the first missed)
-            if opening or (fill is not None and _hole_is_opening(fill, lp, centroids, tree, labels, used)):
-                if partial:
-                    # a large opening may hold data beside its gap: that part
-                    # is filled, and the holes left are judged in turn
-                    partial_tried.add(key)
-                    part = _on_data_part(fill or tris, lp, centroids, normals, tree, labels, used)
-                    if part and len(part) < len(fill or tris):
-                        stats["partial_fills"] = stats.get("partial_fills", 0) + 1
-                        partial_parents.append(frozenset(loop))
-                        added.extend(part)
-                        _add_edges(edge_set, part)
-                        continue
+            opening = opening or (fill is not None and _hole_is_opening(fill, lp, centroids, tree, labels, used))
+            if opening and partial:
+                # a large opening may hold data beside its gap: that part
+                # is filled, and the holes left are judged in turn
+                partial_tried.add(key)
+                whole = fill or tris
+                part = _on_data_part(whole, lp, centroids, normals, tree, labels, used)
+                if len(part) == len(whole):
+                    # all of the fill lies on the data: the gap one probe
+                    # found is the sampling's own (a torus at 14 points per
+                    # patch: 1 probe of 78, 6 random K and seeds opened)
+                    opening = False
+                elif part:
+                    stats["partial_fills"] = stats.get("partial_fills", 0) + 1
+                    partial_parents.append(frozenset(loop))
+                    added.extend(part)
+                    _add_edges(edge_set, part)
+                    continue
+            if opening:
                 kept_open.add(key)
                 openings.add(key)
                 continue
