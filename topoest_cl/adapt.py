@@ -610,9 +610,9 @@ def adapt(
     for name, val in (("m", m), ("gamma", gamma), ("c", c), ("dt", dt)):
         if not np.isfinite(val) or val < 0 or (name in ("m", "dt") and val == 0):
             raise ValueError(f"{name} must be a positive number, got {val}")
-    for name, val in (("iterations", iterations), ("rest_every", rest_every), ("refresh_every", refresh_every)):
-        if isinstance(val, bool) or int(val) != val or val < (1 if name == "refresh_every" else 0):
-            raise ValueError(f"{name} must be a {'positive' if name == 'refresh_every' else 'non-negative'} integer, got {val}")
+    for name, val, low in (("iterations", iterations, 0), ("rest_every", rest_every, 0), ("refresh_every", refresh_every, 1)):
+        if isinstance(val, bool) or int(val) != val or val < low:
+            raise ValueError(f"{name} must be a {'positive' if low else 'non-negative'} integer, got {val}")
     t0 = time.perf_counter()
     f = np.asarray(faces, np.int64)
     x0 = np.asarray(vertices, np.float64)

@@ -32,9 +32,13 @@ class Surface:
         raise NotImplementedError
 
     def components(self) -> tuple[int, np.ndarray]:
-        n = self.points.shape[0]
-        g = coo_matrix((np.ones(len(self.edges)), (self.edges[:, 0], self.edges[:, 1])), shape=(n, n))
-        return connected_components(g, directed=False)
+        """Connected pieces of the graph: their number and each point's ``(n,)``
+        (found once: the outlier test and each meshing round ask)."""
+        if getattr(self, "_components", None) is None:
+            n = self.points.shape[0]
+            g = coo_matrix((np.ones(len(self.edges)), (self.edges[:, 0], self.edges[:, 1])), shape=(n, n))
+            self._components = connected_components(g, directed=False)
+        return self._components
 
     def restrict(self, keep: np.ndarray) -> "Surface":
         raise NotImplementedError
@@ -80,6 +84,7 @@ class PointSurface(Surface):
     """The surface sampled by an unorganised point cloud."""
 
     def __init__(self, points: np.ndarray, normals: np.ndarray, k: int = 16, tangent_cut: float = 0.5, length_cut: float = 3.0):
+        self.tangent_cut = tangent_cut  # the fits' one-sheet test uses the graph's cut
         self.points = np.asarray(points, np.float64)
         self.normals = np.asarray(normals, np.float64)
         self.tree = cKDTree(self.points)
@@ -118,7 +123,7 @@ class PointSurface(Surface):
         self._fitted: np.ndarray | None = None
 
     def restrict(self, keep: np.ndarray) -> "PointSurface":
-        return PointSurface(self.points[keep], self.normals[keep])
+        return PointSurface(self.points[keep], self.normals[keep], tangent_cut=self.tangent_cut)
 
     def border(self, idx: np.ndarray, k: int = 32, gap_deg: float = 120.0) -> np.ndarray:
         """``(m,) bool``: points ``idx (m,)`` whose ``k`` nearest neighbours,
@@ -208,7 +213,7 @@ class PointSurface(Surface):
         coef[reach > r] = 0.0
         return mu, e1, e2, nrm, coef, rho
 
-    def _one_sheet(self, nb: np.ndarray, valid: np.ndarray, tangent_cut: float = 0.5) -> np.ndarray:
+    def _one_sheet(self, nb: np.ndarray, valid: np.ndarray) -> np.ndarray:
         """Drop from ``valid (Q, m)`` the neighbours ``nb (Q, m)`` (nearest
         valid one first) that lie across a thin part from the nearest: the
         graph's edge cut, offset along both normals by more than
@@ -224,7 +229,8 @@ class PointSurface(Surface):
         ln = np.linalg.norm(D, axis=2)
         off_p = np.abs(np.einsum("qmk,qk->qm", D, np.take_along_axis(N, ref, 1)[:, 0, :]))
         off_j = np.abs(np.einsum("qmk,qmk->qm", D, N))
-        keep = valid & ~((off_p > tangent_cut * ln) & (off_j > tangent_cut * ln))
+        cut = self.tangent_cut
+        keep = valid & ~((off_p > cut * ln) & (off_j > cut * ln))
         few = keep.sum(axis=1) < 6
         keep[few] = valid[few]
         return keep
