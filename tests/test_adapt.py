@@ -118,6 +118,105 @@ def test_projection_kernel_matches_numpy_reference(cl_device, fan_mesh):
     assert ((nk * n_prev).sum(1) > 0).all()
 
 
+@pytest.fixture(scope="module")
+def rocker_mesh():
+    from topoest_cl.normals import mesh_normals
+    from topoest_cl.surface import MeshSurface
+
+    v, f = io.read_mesh(data_file("rocker-arm.obj"))
+    return v, f, MeshSurface(v, f, mesh_normals(v, f))
+
+
+def test_closest_on_triangles_is_the_closest_point():
+    from topoest_cl.surface import closest_on_triangles
+
+    rng = np.random.default_rng(5)
+    a, b, c = (rng.normal(size=(400, 3)) for _ in range(3))
+    a[:20] = b[:20] = c[:20]  # a point triangle
+    c[20:40] = 2 * b[20:40] - a[20:40]  # a segment
+    p = rng.normal(scale=2.0, size=(400, 3))
+    got = closest_on_triangles(p, a, b, c)
+    # against a dense sampling of each triangle: never farther, and on it
+    w = rng.dirichlet(np.ones(3), size=4000)
+    samples = w[None, :, 0:1] * a[:, None] + w[None, :, 1:2] * b[:, None] + w[None, :, 2:3] * c[:, None]
+    d_got = np.linalg.norm(got - p, axis=1)
+    d_best = np.linalg.norm(samples - p[:, None], axis=2).min(axis=1)
+    assert (d_got <= d_best + 1e-9).all() and (d_best - d_got).max() < 0.1
+    # barycentric coordinates of the result: on the triangle
+    n = np.cross(b - a, c - a)
+    good = np.linalg.norm(n, axis=1) > 1e-9
+    off_plane = np.abs(np.einsum("ij,ij->i", got - a, n))[good] / np.linalg.norm(n[good], axis=1)
+    assert off_plane.max() < 1e-9
+    np.testing.assert_allclose(got[:20], a[:20])
+
+
+def test_mesh_projection_kernel_matches_numpy_reference(cl_device, rocker_mesh):
+    from topoest_cl.adapt import SpringKernel, project_mesh_reference
+
+    v, f, surf = rocker_mesh
+    fn, ptr, idx, mf = surf.triangle_table()
+    rng = np.random.default_rng(3)
+    n = 3000
+    base = surf.project(v[rng.choice(len(v), n, replace=False)] + rng.normal(scale=0.3, size=(n, 3)))
+    hint = surf.closest_vertices(base)
+    # a third start a ring or two away: the search walks from there
+    for _ in range(2):
+        off = rng.random(n) < 0.33
+        hint[off] = mf[idx[ptr[hint[off]]], rng.integers(0, 3, off.sum())]
+    q = base + rng.normal(scale=0.05, size=(n, 3))
+    x_prev, n_prev = base, fn[rng.integers(0, len(fn), n)]
+    fixed = rng.random(n) < 0.05
+    centre = v.mean(0)
+    mv = (v - centre).astype(np.float32).astype(np.float64)
+    qc, xc = q - centre, x_prev - centre
+    kern = cl_device.kernel("project_mesh", "project_mesh_nodes")
+    ls = cl_device.local_size("project_mesh_nodes")
+    f4 = SpringKernel._f4
+    hb = cl_device.empty(4 * n)
+    cl_device.write(hb, hint.astype(np.int32))
+    args = [cl_device.to_device(f4(qc)), hb, cl_device.to_device(f4(mv)), cl_device.to_device(mf.astype(np.int32).reshape(-1)),
+            cl_device.to_device(f4(fn)), cl_device.to_device(ptr.astype(np.int32)), cl_device.to_device(idx.astype(np.int32)),
+            cl_device.to_device(f4(xc)), cl_device.to_device(f4(n_prev)), cl_device.to_device(fixed.astype(np.int32))]
+    xo, no, db = cl_device.empty(16 * n), cl_device.empty(16 * n), cl_device.empty(4 * (n + 5))
+    cl_device.run(kern, "project_mesh_nodes", -(-n // ls) * ls, *args, np.int32(n), xo, no, db, np.int32(5))
+    out4 = np.empty((n, 4), np.float32)
+    xk, nk = cl_device.read(xo, out4.copy())[:, :3], cl_device.read(no, out4.copy())[:, :3]
+    hk = cl_device.read(hb, np.empty(n, np.int32))
+    dk = cl_device.read(db, np.empty(n + 5, np.float32))[5:]
+    qr = f4(qc)[:, :3].astype(np.float64)
+    xr, nr, dr, hr = project_mesh_reference(qr, hint, mv, mf, fn, ptr, idx, f4(xc)[:, :3].astype(np.float64), n_prev, fixed)
+    diag = np.linalg.norm(np.ptp(v, axis=0))
+    np.testing.assert_allclose(xk, xr, atol=1e-5 * diag)
+    np.testing.assert_allclose(dk, dr, atol=1e-5 * diag)
+    same = hk == hr  # a tie may pick another triangle with the same point
+    assert same.mean() > 0.99
+    np.testing.assert_allclose(nk[same], nr[same], atol=1e-5)
+    assert np.all(xk[fixed] == f4(xc)[fixed, :3]) and np.all(dk[fixed] == 0) and np.all(hk[fixed] == hint[fixed])
+    # on the input mesh, and no farther than the vertex the search started from
+    free = ~fixed
+    assert surf._closest(xr[free] + centre)["points"].numpy().shape == (free.sum(), 3)
+    on = np.linalg.norm(surf.project(xr[free] + centre) - (xr[free] + centre), axis=1)
+    assert on.max() < 1e-5 * diag
+    assert (np.linalg.norm(xr - qr, axis=1)[free] <= np.linalg.norm(mv[hint] - qr, axis=1)[free] + 1e-9).all()
+
+
+def test_mesh_input_kernel_and_reference_runs_agree(rocker_mesh):
+    """The device loop (walking search on the input mesh) and the host
+    reference (exact closest points) adapt alike and both end on the mesh."""
+    from topoest_cl.report import quality
+
+    v, f, surf = rocker_mesh
+    r = estimate((v, f), 300, adapt_iterations=0)
+    a = adapt(r.vertices, r.faces, surf, iterations=50)
+    b = adapt(r.vertices, r.faces, surf, iterations=50, use_kernel=False)
+    qa, qb = quality(a.vertices, r.faces), quality(b.vertices, r.faces)
+    assert abs(qa["angles_45_75"] - qb["angles_45_75"]) < 0.02 and abs(qa["mean_q"] - qb["mean_q"]) < 0.005
+    diag = np.linalg.norm(np.ptp(v, axis=0))
+    for x in (a.vertices, b.vertices):
+        assert np.linalg.norm(surf.project(x) - x, axis=1).max() < 1e-5 * diag
+    assert np.median(np.linalg.norm(a.vertices - b.vertices, axis=1)) < 0.01 * diag
+
+
 def test_fold_kernels_match_numpy_reference(cl_device, fan_mesh):
     from topoest_cl.adapt import SpringKernel, _face_normals, fold_check_reference
 

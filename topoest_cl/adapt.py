@@ -11,7 +11,11 @@ on the device: re-projection onto the quadric fitted at each node's nearest
 input sample (``kernels/project.cl``; the KD-tree search for that sample is
 refreshed on the host every few steps) and the fold check and undo
 (``kernels/folds.cl``).  On an input mesh the re-projection is the closest
-point on it (open3d), on the host.
+point on the input triangles around a vertex that walks with each node
+(``kernels/project_mesh.cl``; the exact closest triangle is found with open3d
+every few steps): a point on the mesh always, and 1.5-2x faster than an
+open3d query per step on the host (bunny mesh, K = 800: 174 -> 90 ms for
+the 50 steps).  ``use_kernel=False`` projects exactly (open3d) every step.
 
 Sign convention: eq. (7) reads f - gamma v - g with g = sum_j s_ij; we take
 the internal force as +sum_j s_ij (a stretched spring pulls its ends
@@ -316,6 +320,34 @@ def project_nodes_reference(q, fit, x_prev, n_prev, fixed):
     return p, n, np.linalg.norm(p - x_prev, axis=1)
 
 
+def project_mesh_reference(q, hint, mv, mf, mfn, vf_ptr, vf_idx, x_prev, n_prev, fixed):
+    """NumPy reference of ``project_mesh_nodes``: positions and normals
+    ``(V, 3)``, each node's move ``(V,)`` and its new hint vertex ``(V,)``:
+    the closest point to ``q (V, 3)`` on the input triangles (``mv``, ``mf``,
+    unit normals ``mfn``) around vertex ``hint (V,)`` (``vf_ptr``,
+    ``vf_idx``: the input's vertex -> face CSR), the first closest in the
+    kernel's order; the new hint is the winner's corner nearest that point."""
+    from .surface import closest_on_triangles
+
+    hint = np.asarray(hint, np.int64)
+    cnt = vf_ptr[hint + 1] - vf_ptr[hint]
+    node = np.repeat(np.arange(len(q)), cnt)
+    cand = vf_idx[np.repeat(vf_ptr[hint], cnt) + np.arange(cnt.sum()) - np.repeat(np.cumsum(cnt) - cnt, cnt)]
+    tri_c = mf[cand]
+    p = closest_on_triangles(q[node], mv[tri_c[:, 0]], mv[tri_c[:, 1]], mv[tri_c[:, 2]])
+    d2 = ((p - q[node]) ** 2).sum(axis=1)
+    # the first minimum of each node's run: sort by (node, distance, position)
+    order = np.lexsort((np.arange(len(d2)), d2, node))
+    first = order[np.r_[0, np.flatnonzero(np.diff(node[order])) + 1]]
+    x, best = p[first], cand[first]
+    corners = mf[best]
+    nv = corners[np.arange(len(q)), ((mv[corners] - x[:, None, :]) ** 2).sum(axis=2).argmin(axis=1)]
+    n = mfn[best].copy()
+    fx = fixed.astype(bool)
+    x[fx], n[fx], nv[fx] = x_prev[fx], n_prev[fx], hint[fx]
+    return x, n, np.linalg.norm(x - x_prev, axis=1), nv
+
+
 #: A step that leaves a triangle's Q (4 sqrt(3) A / sum l^2) below this,
 #: and lower than before the step, is undone like a fold (about a 3 degree
 #: angle; measured: the rocker arm mesh at K = 1000, seed 1, had a face
@@ -351,13 +383,27 @@ class _DeviceSteps:
     #: 2, and 1 the fastest by a few ms, one launch pair saved per step)
     blind_rounds = 1
 
-    def __init__(self, dev, spring: SpringKernel, f, ref, fixed, x, nrm, was, iterations: int):
+    def __init__(self, dev, spring: SpringKernel, f, ref, fixed, x, nrm, was, iterations: int, mesh=None):
+        """``mesh``: for an input mesh, its vertices ``(M, 3)`` (centred like
+        ``x``), faces, oriented unit face normals and vertex -> face CSR
+        (``ptr``, ``idx``); then nodes are projected onto it
+        (``kernels/project_mesh.cl``) instead of onto quadric fits."""
         self.dev, self.spring = dev, spring
         self.n, self.t = x.shape[0], f.shape[0]
-        self.proj = dev.kernel("project", "project_nodes")
+        self.mesh = mesh is not None
+        if self.mesh:
+            mv, mf, mfn, ptr, idx = mesh
+            self.proj = dev.kernel("project_mesh", "project_mesh_nodes")
+            self.mesh_bufs = [dev.to_device(SpringKernel._f4(mv)), dev.to_device(np.asarray(mf, np.int32).reshape(-1)),
+                              dev.to_device(SpringKernel._f4(mfn)), dev.to_device(np.asarray(ptr, np.int32)),
+                              dev.to_device(np.asarray(idx, np.int32))]
+            self.hint = dev.empty(4 * self.n)
+        else:
+            self.proj = dev.kernel("project", "project_nodes")
         self.fk = dev.kernel("folds", "fold_check")
         self.rk = dev.kernel("folds", "revert_nodes")
-        ls_p, ls_f, ls_r = (dev.local_size(k) for k in ("project_nodes", "fold_check", "revert_nodes"))
+        self._proj_name = "project_mesh_nodes" if self.mesh else "project_nodes"
+        ls_p, ls_f, ls_r = (dev.local_size(k) for k in (self._proj_name, "fold_check", "revert_nodes"))
         self.items_p = -(-self.n // ls_p) * ls_p
         self.items_f = -(-self.t // ls_f) * ls_f
         self.items_r = -(-self.n // ls_r) * ls_r
@@ -404,6 +450,10 @@ class _DeviceSteps:
     def set_fits(self, fit: np.ndarray) -> None:
         self.dev.write(self.fit, np.ascontiguousarray(fit, np.float32))
 
+    def set_hints(self, hint: np.ndarray) -> None:
+        """Each node's input vertex ``(V,)`` (mesh input), where its search starts."""
+        self.dev.write(self.hint, np.ascontiguousarray(hint, np.int32))
+
     def _check_and_undo(self, a: int, b: int, off: int, read: bool) -> bool:
         dev = self.dev
         dev.run(self.fk, "fold_check", self.items_f, self.xb[b], self.xb[a], np.float32(Q_MIN), self.nb[b], self.faces, self.ref, self.wb[a],
@@ -421,7 +471,10 @@ class _DeviceSteps:
 
         a, b = self.cur, 1 - self.cur
         off = it * self.n
-        if host_projection is None:
+        if host_projection is None and self.mesh:
+            self.dev.run(self.proj, self._proj_name, self.items_p, self.xs, self.hint, *self.mesh_bufs, self.xb[a], self.nb[a],
+                         self.fixed, np.int32(self.n), self.xb[b], self.nb[b], self.dispb, np.int32(off))
+        elif host_projection is None:
             self.dev.run(self.proj, "project_nodes", self.items_p, self.xs, self.fit, self.xb[a], self.nb[a], self.fixed,
                          np.int32(self.n), self.xb[b], self.nb[b], self.dispb, np.int32(off))
         else:
@@ -678,9 +731,15 @@ def adapt(
     # the loop runs on the device for the package's surfaces (the projection
     # too on a point cloud); any other surface object takes the host loop
     on_device = hasattr(surface, "fit_rows")
+    # an input mesh: projected onto it on the device where it gives its triangles
+    on_mesh = hasattr(surface, "triangle_table")
     device_loop = kern is not None and (on_device or getattr(surface, "is_mesh", False))
-    steps = _DeviceSteps(kern.dev, kern, f, ref, fixed, x, nrm, was, int(iterations)) if device_loop else None
     mesh_side = float(side[0, 0]) if getattr(surface, "is_mesh", False) else None
+    mesh = None
+    if device_loop and on_mesh:
+        fnm, ptr, idx, mf = surface.triangle_table()
+        mesh = (surface.points - centre, mf, fnm * mesh_side, ptr, idx)
+    steps = _DeviceSteps(kern.dev, kern, f, ref, fixed, x, nrm, was, int(iterations), mesh=mesh) if device_loop else None
 
     def host_projection(q):
         # an input mesh: the closest point there, its normal turned once for all
@@ -709,7 +768,10 @@ def adapt(
                 fit = surface.fit_rows(surface.nearest(q + centre))
                 fit[:, 0:3] -= centre
                 steps.set_fits(fit)
-            steps.step(it, f, ref, None if on_device else host_projection)
+            elif mesh is not None and refresh:
+                # the search starts again at a corner of the exact closest triangle
+                steps.set_hints(surface.closest_vertices(steps.spring_out() + centre))
+            steps.step(it, f, ref, None if (on_device or mesh is not None) else host_projection)
         else:
             if kern is not None:
                 xn = kern.step(x, nrm, c, gamma, m, dt)

@@ -51,6 +51,8 @@ LOCAL_SIZE = {
     ("spring_step", "gpu"): 64,
     ("project_nodes", "cpu"): 64,
     ("project_nodes", "gpu"): 64,
+    ("project_mesh_nodes", "cpu"): 64,
+    ("project_mesh_nodes", "gpu"): 64,
     ("fold_check", "cpu"): 64,
     ("fold_check", "gpu"): 64,
     ("revert_nodes", "cpu"): 64,

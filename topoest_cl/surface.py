@@ -303,6 +303,37 @@ class PointSurface(Surface):
         return self._fits[idx]
 
 
+def closest_on_triangles(p: np.ndarray, a: np.ndarray, b: np.ndarray, c: np.ndarray) -> np.ndarray:
+    """Closest points ``(M, 3)`` to ``p (M, 3)`` on triangles ``(a, b, c)``
+    (each ``(M, 3)``): Ericson's region test (Real-Time Collision Detection,
+    5.1.5), as ``kernels/project_mesh.cl`` does it; a degenerate triangle
+    that no region catches gives ``a``."""
+    ab, ac, ap, bp, cp = b - a, c - a, p - a, p - b, p - c
+    dot = lambda u, w: np.einsum("ij,ij->i", u, w)
+    d1, d2, d3, d4, d5, d6 = dot(ab, ap), dot(ac, ap), dot(ab, bp), dot(ac, bp), dot(ab, cp), dot(ac, cp)
+    vc, vb, va = d1 * d4 - d3 * d2, d5 * d2 - d1 * d6, d3 * d6 - d5 * d4
+    s = va + vb + vc
+    with np.errstate(divide="ignore", invalid="ignore"):
+        t_ab, t_ac, t_bc = d1 / (d1 - d3), d2 / (d2 - d6), (d4 - d3) / ((d4 - d3) + (d5 - d6))
+        v_in, w_in = vb / s, vc / s
+        out = a + v_in[:, None] * ab + w_in[:, None] * ac
+    conds = [
+        (d1 <= 0) & (d2 <= 0),
+        (d3 >= 0) & (d4 <= d3),
+        (vc <= 0) & (d1 >= 0) & (d3 <= 0),
+        (d6 >= 0) & (d5 <= d6),
+        (vb <= 0) & (d2 >= 0) & (d6 <= 0),
+        (va <= 0) & (d4 - d3 >= 0) & (d5 - d6 >= 0),
+        ~(s > 0),
+    ]
+    region = np.select(conds, np.arange(len(conds)), default=len(conds))
+    picks = [a, b, a + t_ab[:, None] * ab, c, a + t_ac[:, None] * ac, b + t_bc[:, None] * (c - b), a]
+    for r, val in enumerate(picks):
+        m = region == r
+        out[m] = val[m]
+    return out
+
+
 class MeshSurface(Surface):
     """The surface of a dense input mesh."""
 
@@ -338,9 +369,7 @@ class MeshSurface(Surface):
             return q.copy()
         return self.project_with_normals(q)[0]
 
-    def project_with_normals(self, queries: np.ndarray, hint: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, None]:
-        """Closest points on the input mesh ``(Q, 3)`` and the normals of the
-        triangles they lie on ``(Q, 3)`` (``hint`` is not needed here)."""
+    def _closest(self, q: np.ndarray) -> dict:
         import open3d as o3d
 
         if self._scene is None:
@@ -348,6 +377,36 @@ class MeshSurface(Surface):
             self._scene.add_triangles(
                 o3d.core.Tensor(self.points.astype(np.float32)), o3d.core.Tensor(self.faces.astype(np.uint32))
             )
-        q = np.asarray(queries, np.float64)
-        res = self._scene.compute_closest_points(o3d.core.Tensor(q.astype(np.float32)))
+        return self._scene.compute_closest_points(o3d.core.Tensor(np.asarray(q, np.float32)))
+
+    def project_with_normals(self, queries: np.ndarray, hint: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, None]:
+        """Closest points on the input mesh ``(Q, 3)`` and the normals of the
+        triangles they lie on ``(Q, 3)`` (``hint`` is not needed here)."""
+        res = self._closest(np.asarray(queries, np.float64))
         return res["points"].numpy().astype(np.float64), res["primitive_normals"].numpy().astype(np.float64), None
+
+    def closest_vertices(self, queries: np.ndarray) -> np.ndarray:
+        """Index ``(Q,)`` of the corner nearest each query ``(Q, 3)`` of the
+        input triangle closest to it."""
+        q = np.asarray(queries, np.float64)
+        res = self._closest(q)
+        corners = self.faces[res["primitive_ids"].numpy().astype(np.int64)]
+        p = res["points"].numpy().astype(np.float64)
+        return corners[np.arange(len(q)), ((self.points[corners] - p[:, None, :]) ** 2).sum(axis=2).argmin(axis=1)]
+
+    def triangle_table(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """Unit face normals ``(T, 3)`` (by the faces' winding; a degenerate
+        face takes its corners' mean vertex normal), the vertex -> face CSR
+        (``ptr (V + 1,)``, ``idx``) in face order and the faces ``(T, 3)``,
+        for the device projection."""
+        v, f = self.points, self.faces
+        fn = np.cross(v[f[:, 1]] - v[f[:, 0]], v[f[:, 2]] - v[f[:, 0]])
+        ln = np.linalg.norm(fn, axis=1)
+        flat = ln <= 1e-12 * max(float(ln.max(initial=0.0)), 1e-300)
+        fn[flat] = self.normals[f[flat]].sum(axis=1)
+        fn /= np.maximum(np.linalg.norm(fn, axis=1, keepdims=True), 1e-300)
+        corners = f.reshape(-1)
+        idx = np.argsort(corners, kind="stable") // 3
+        ptr = np.zeros(v.shape[0] + 1, np.int64)
+        ptr[1:] = np.cumsum(np.bincount(corners, minlength=v.shape[0]))
+        return fn, ptr, idx, f
