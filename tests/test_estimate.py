@@ -75,6 +75,17 @@ def test_double_torus(k):
     assert_cts(estimate(shapes.double_torus(), k), genus=2, loops=0)
 
 
+def test_a_hole_off_the_data_border_is_refined_not_kept():
+    """Found exploring: a double torus at K = 34 (seed 76403), two patches
+    round a tube, left a dual hole of 11 patches that the probes rightly
+    found off the data, but none of its patches holds a border point: the
+    data goes on round it.  Its patches are refined instead (genus 1 with
+    a boundary loop before)."""
+    r = estimate(shapes.double_torus(), 34, seed=76403, adapt_iterations=0)
+    assert_cts(r, genus=2, loops=0)
+    assert r.stats["patches_refined"] > 0
+
+
 @pytest.mark.parametrize("k", [50, 200, 800])
 def test_open_cylinder(k):
     assert_cts(estimate(shapes.open_cylinder(), k), genus=0, loops=2)
@@ -184,10 +195,10 @@ def assert_each_component_open(f: np.ndarray) -> None:
 def _mesh_holes(v: np.ndarray, f: np.ndarray) -> list[tuple[np.ndarray, float]]:
     """Centre and width (the diameter of the largest circle inside, in the
     hole's plane) of each border loop of a mesh."""
-    from topoest_cl.polyhedron import _boundary_loops_list
+    from topoest_cl.polyhedron import boundary_loops
 
     out = []
-    for loop in _boundary_loops_list(f):
+    for loop in boundary_loops(f):
         P = v[loop]
         mu = P.mean(axis=0)
         uv = (P - mu) @ np.linalg.svd(P - mu)[2][:2].T
@@ -220,7 +231,7 @@ def test_bunny_points_keep_the_holes_wider_than_a_patch(k, seed):
     unmeshed (up to 1.17 patches from the mesh).  Still closed: K = 1500's
     1.05-wide slot (its probes reach 0.43 mean edges, the bound is 0.45)."""
     from topoest_cl.metrics import point_to_mesh
-    from topoest_cl.polyhedron import _boundary_loops_list
+    from topoest_cl.polyhedron import boundary_loops
 
     v, f = io.read_mesh(data_file("stanford-bunny.obj"))
     area = 0.5 * np.linalg.norm(np.cross(v[f[:, 1]] - v[f[:, 0]], v[f[:, 2]] - v[f[:, 0]]), axis=1).sum()
@@ -228,7 +239,7 @@ def test_bunny_points_keep_the_holes_wider_than_a_patch(k, seed):
     holes = _mesh_holes(v, f)
     assert len(holes) == 5
     r = estimate(v, k, seed=seed, adapt_iterations=0)
-    loops = [r.vertices[lp] for lp in _boundary_loops_list(r.faces)]
+    loops = [r.vertices[lp] for lp in boundary_loops(r.faces)]
     wide = [(mu, w) for mu, w in holes if w > 1.1 * patch]
     assert len(wide) == 2
     for mu, w in wide:
@@ -346,14 +357,16 @@ def test_property_torus_and_disk(k, seed):
     assert_cts(estimate(shapes.disk(8000, seed=seed % 3), min(k, 600), seed=seed), genus=0, loops=1)
 
 
-@pytest.mark.parametrize("k, seed", [(1130, 43326), (1129, 93664), (1173, 78139), (1237, 97745), (1281, 65332), (1161, 93913)])
+@pytest.mark.parametrize("k, seed", [(1130, 43326), (1129, 93664), (1173, 78139), (1237, 97745), (1281, 65332), (1161, 93913), (154, 54911)])
 def test_sampling_gaps_of_a_sparse_torus_are_not_openings(k, seed):
     """A torus of 16,000 points at 12-14 points per patch: a probe of a
     fill came 1.13-1.26 median spacings from the data, and with the bound
     taken at each probe's nearest point (1.5 of its spacing) a dual hole
     was kept open (found exploring, 6 of 628 random draws; the first also
     before the grid probes).  Every case closed now; the bunny's real holes
-    reach 2.67-3.91 median spacings."""
+    reach 2.67-3.91 median spacings.  The last case, at 104 points per
+    patch: a 7-patch hole with 1 probe of 65 in a gap, too small for the
+    partial fill that would have found its whole fill on the data."""
     assert_cts(estimate(shapes.torus(), k, seed=seed, adapt_iterations=0), genus=1, loops=0)
 
 

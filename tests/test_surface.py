@@ -85,13 +85,13 @@ def test_holes_along_an_input_mesh_border_stay_open():
 
 
 def test_border_share_counts_patches_with_a_border_point():
-    from topoest_cl.polyhedron import BORDER_SHARE, _border_share
+    from topoest_cl.polyhedron import BORDER_SHARE, border_share
 
     labels = np.array([0, 0, 1, 1, 2, 2, 3, -1])
     on = np.array([False, True, False, False, True, True, False, True])
-    share = _border_share(np.array([0, 1, 2, 3]), labels, lambda idx: on[idx])
+    share = border_share(np.array([0, 1, 2, 3]), labels, lambda idx: on[idx])
     assert share == 0.5 and share >= BORDER_SHARE
-    assert _border_share(np.array([1, 3]), labels, lambda idx: on[idx]) == 0.0
+    assert border_share(np.array([1, 3]), labels, lambda idx: on[idx]) == 0.0
 
 
 def test_smooth_fits_keep_their_quadric():

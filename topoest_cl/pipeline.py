@@ -13,7 +13,7 @@ from . import device as _device
 from .adjacency import patch_adjacency
 from .normals import mesh_normals, point_normals
 from .partition import partition
-from .polyhedron import build_dual
+from .polyhedron import boundary_loops, border_share, build_dual
 from .metrics import HAUSDORFF_SAMPLES
 from .report import ANGLE_BINS, angle_histogram, quality
 from .subcluster import subcluster
@@ -378,6 +378,27 @@ def _on_data_border(surface: Surface, labels: np.ndarray, which: np.ndarray) -> 
     return out
 
 
+#: A hole of the dual judged an opening of the data with less than this
+#: share of its patches on the data's border is none: the data goes on
+#: around it, and the patches are too coarse to follow (measured here: the
+#: openings of bun000, the bunny's base, a disk and an open cylinder at 0.89
+#: to 1.0; a double torus at K = 34, 2 patches round a tube, 0).
+FALSE_OPENING_SHARE = 0.25
+
+
+def _false_openings(surface: Surface, labels: np.ndarray, dual) -> np.ndarray:
+    """``(K',) bool``: patches on a dual opening that lies off the data's
+    border (:data:`FALSE_OPENING_SHARE`): they are refined."""
+    out = np.zeros(dual.opening.size if dual.opening is not None else 0, bool)
+    if dual.opening is None or not dual.opening.any():
+        return out
+    for loop in boundary_loops(dual.faces):
+        lp = np.asarray(loop)
+        if dual.opening[lp].all() and border_share(lp, labels, surface.border) < FALSE_OPENING_SHARE:
+            out[lp] = True
+    return out
+
+
 def _unmeshed_pieces(surface: Surface, labels: np.ndarray, kept: np.ndarray, k: int) -> np.ndarray:
     """``(k,) bool``: patches on a connected piece of the data's graph
     where no patch got a mesh vertex."""
@@ -489,7 +510,8 @@ def _mesh(
         island = _unmeshed_pieces(surface, labels, kept, kk)
         ragged &= ~island
         by_opening &= ~island
-    coarse = _coarse_patches(part.labels, labels, kept | by_opening | ragged, surface.edges)
+    false_open = _false_openings(surface, labels, dual)
+    coarse = _coarse_patches(part.labels, labels, (kept | by_opening | ragged) & ~false_open, surface.edges)
     if not kept.all():
         labels = _merge_unused(labels, kept, pairs, support)
     unmeshed = int(((labels >= 0) & ~kept[np.maximum(labels, 0)]).sum())

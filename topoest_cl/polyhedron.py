@@ -147,7 +147,7 @@ def umbrella_candidates(centroids: np.ndarray, normals: np.ndarray, pairs: np.nd
     return np.stack([r[ok], a[ok], b[ok]], 1)
 
 
-def _boundary_loops_list(faces: np.ndarray) -> list[list[int]]:
+def boundary_loops(faces: np.ndarray) -> list[list[int]]:
     e, c, _ = edges_of(faces)
     b = e[c == 1]
     nxt: dict[int, list[int]] = {}
@@ -440,7 +440,7 @@ def _open_pillows(faces, votes, centroids, labels, border) -> tuple[np.ndarray, 
         pts = np.unique(faces[sel])
         P = centroids[pts] - centroids[pts].mean(axis=0)
         w, vec = np.linalg.eigh(P.T @ P)
-        if w[0] > PILLOW_FLAT**2 * w[2] or _border_share(pts, labels, border) < BORDER_SHARE:
+        if w[0] > PILLOW_FLAT**2 * w[2] or border_share(pts, labels, border) < BORDER_SHARE:
             continue
         uv = P @ vec[:, 1:]
         try:
@@ -452,7 +452,7 @@ def _open_pillows(faces, votes, centroids, labels, border) -> tuple[np.ndarray, 
         faces = np.concatenate([faces[~sel], new])
         votes = np.concatenate([votes[~sel], np.array([old.get(tuple(t), 0) for t in new.tolist()], np.int64)])
         fcomp = np.concatenate([fcomp[~sel], np.full(len(new), -1)])
-        new_loops.extend(_boundary_loops_list(new))
+        new_loops.extend(boundary_loops(new))
     return faces, votes, new_loops
 
 
@@ -484,7 +484,7 @@ BORDER_SHARE = 0.5
 STRIP_RIM = 2.5
 
 
-def _border_share(loop: np.ndarray, labels: np.ndarray, border) -> float:
+def border_share(loop: np.ndarray, labels: np.ndarray, border) -> float:
     """Share of the ``loop``'s patches with a point on a border of the data
     (``border``: point ids ``(m,)`` -> ``(m,) bool``)."""
     pts = np.flatnonzero(np.isin(labels, loop))
@@ -684,7 +684,7 @@ def _rejoin_cut_off(faces: np.ndarray, drop: np.ndarray, centroids: np.ndarray, 
     from scipy.sparse import coo_matrix
     from scipy.sparse.csgraph import connected_components
 
-    rest_loops = [l for l in _boundary_loops_list(faces[~drop]) if len(l) >= 3]
+    rest_loops = [l for l in boundary_loops(faces[~drop]) if len(l) >= 3]
     cut = faces[drop]
     if not rest_loops or len(cut) < min_faces:
         return []
@@ -697,7 +697,7 @@ def _rejoin_cut_off(faces: np.ndarray, drop: np.ndarray, centroids: np.ndarray, 
     out: list[tuple[int, int, int]] = []
     used_loops: set[int] = set()
     for cid in np.flatnonzero(np.bincount(fcomp) >= min_faces).tolist():
-        loops = _boundary_loops_list(cut[fcomp == cid])
+        loops = boundary_loops(cut[fcomp == cid])
         if not loops:
             continue
         lc = max(loops, key=len)  # its outer border; the others are holes still to fill
@@ -894,7 +894,7 @@ def build_dual(
             stats["removed"] += int(drop.sum())
             continue
         # 4. holes of the dual where the data goes on: fill them
-        loops = _boundary_loops_list(faces)
+        loops = boundary_loops(faces)
         e, c, fe = edges_of(faces)
         edge_set = {tuple(x) for x in e.tolist()}
         apex = _border_apex(faces, e, c, fe)
@@ -907,11 +907,11 @@ def build_dual(
                 continue
             lp = np.array(loop)
             if strip_border is not None and len(loop) >= STRIP_RIM * np.sqrt(comp_size[comp_of[lp[0]]]):
-                if _border_share(lp, labels, strip_border) >= BORDER_SHARE:
+                if border_share(lp, labels, strip_border) >= BORDER_SHARE:
                     kept_open.add(tuple(sorted(loop)))
                     openings.add(tuple(sorted(loop)))
                     continue
-            if border is not None and _border_share(lp, labels, border) >= BORDER_SHARE:
+            if border is not None and border_share(lp, labels, border) >= BORDER_SHARE:
                 kept_open.add(tuple(sorted(loop)))
                 openings.add(tuple(sorted(loop)))
                 continue
@@ -930,27 +930,28 @@ def build_dual(
                     kept_open.add(key)
                     openings.add(key)
                     continue
-            partial = len(loop) >= PARTIAL_MIN and key not in partial_tried
+            untried = key not in partial_tried
             opening = _hole_is_opening(tris, lp, centroids, tree, labels, used)
             # the fill that goes in: ears that do not fold, where that fill
             # also lies on the data (measured on the rocker arm points, K =
             # 800: 7-22 faces against the surface after adaptation -> 0)
-            fill = _fill_loop(loop, centroids, edge_set, pat_set, apex) if partial or not opening else None
+            fill = _fill_loop(loop, centroids, edge_set, pat_set, apex) if untried or not opening else None
             # an opening if either fill finds a gap in the data (the second,
             # across the hole the other way, can find one the first missed)
             opening = opening or (fill is not None and _hole_is_opening(fill, lp, centroids, tree, labels, used))
-            if opening and partial:
-                # a large opening may hold data beside its gap: that part
-                # is filled, and the holes left are judged in turn
+            if opening and untried:
                 partial_tried.add(key)
                 whole = fill or tris
                 part = _on_data_part(whole, lp, centroids, normals, tree, labels, used)
                 if len(part) == len(whole):
                     # all of the fill lies on the data: the gap one probe
                     # found is the sampling's own (a torus at 14 points per
-                    # patch: 1 probe of 78, 6 random K and seeds opened)
+                    # patch: 1 probe of 78, 6 random K and seeds opened; at
+                    # K = 154, seed 54911, a 7-patch hole, 1 probe of 65)
                     opening = False
-                elif part:
+                elif part and len(loop) >= PARTIAL_MIN:
+                    # a large opening may hold data beside its gap: that
+                    # part is filled, and the holes left are judged in turn
                     stats["partial_fills"] = stats.get("partial_fills", 0) + 1
                     partial_parents.append(frozenset(loop))
                     added.extend(part)
@@ -990,7 +991,7 @@ def build_dual(
     used = unique1d(faces)
     stats["isolated_patches"] = int(k - used.size)
     opening = np.zeros(k, bool)
-    for loop in _boundary_loops_list(faces):
+    for loop in boundary_loops(faces):
         if len(loop) > max_hole or tuple(sorted(loop)) in openings:
             opening[loop] = True
     return Dual(faces=faces, votes=fvotes, stats=stats, opening=opening)
