@@ -127,3 +127,38 @@ def test_thin_plate_graph_keeps_its_faces_apart():
         n = point_normals(v)
         nb = cKDTree(v).query(v, 17)[1][:, 1:]
         assert np.array_equal(repair_normals(n, nb), n), name
+
+
+def test_graph_edge_kernel_matches_numpy_reference(cl_device):
+    """On a thin plate (edges across it are cut) with stray points above it
+    (edges to them bridge a gap and are cut), far from the origin (the
+    kernel centres the float32 coordinates)."""
+    from scipy.spatial import cKDTree
+
+    from topoest_cl.surface import graph_edges, graph_edges_reference
+
+    rng = np.random.default_rng(4)
+    p = np.r_[shapes.thin_plate(40000), np.c_[rng.uniform(0, 100, (30, 2)), np.full(30, 8.0)]]
+    d, nb = cKDTree(p).query(p, 17)
+    d, nb = d[:, 1:], nb[:, 1:]
+    # the exact (unoriented) normals: the test is of the kernel, not of PCA
+    nrm = np.zeros_like(p)
+    nrm[np.arange(len(p)), np.argmax(np.abs(p) / [50.0, 50.0, 0.5], axis=1)] = 1.0
+    nrm[-30:] = [0.0, 0.0, 1.0]
+    sp = d[:, 8]
+    ref = graph_edges_reference(p, nrm, nb, d, sp)
+    got = graph_edges(p, nrm, nb, d, sp, device=cl_device)
+    assert got.shape == nb.shape and got.dtype == bool
+    # both cuts happen: across the plate (top to bottom), and over the stripe
+    # the plate is centred, 1 thick; by its rim the PCA normals tilt
+    sheet = (np.abs(p[:, 2]) == 0.5) & (np.abs(p[:, :2]).max(axis=1) < 45.0)
+    across = sheet[:, None] & sheet[nb] & (np.abs(p[nb, 2] - p[:, None, 2]) > 0.5)
+    over = (p[:, None, 2] == 8.0) != (p[nb, 2] == 8.0)  # stray point to plate
+    p = p + [1e3, -2e3, 5e2]
+    assert across.any() and over.any() and ref[across].mean() < 0.01 and not ref[over].any()
+    assert ref.mean() > 0.5
+    assert (got != ref).mean() < 1e-4  # float32: only edges at the very threshold may differ
+    # and the other parameters reach the kernel
+    ref2 = graph_edges_reference(p, nrm, nb, d, sp, tangent_cut=0.05, length_cut=1.2)
+    got2 = graph_edges(p, nrm, nb, d, sp, tangent_cut=0.05, length_cut=1.2, device=cl_device)
+    assert (got2 != ref2).mean() < 1e-4 and ref2.sum() < ref.sum()

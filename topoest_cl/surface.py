@@ -11,12 +11,17 @@ perpendicular projection onto it.
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import numpy as np
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
 from scipy.spatial import cKDTree
 
 from .topology import unique1d
+
+if TYPE_CHECKING:
+    from . import device as _device
 
 
 class Surface:
@@ -57,8 +62,17 @@ def repair_normals(normals: np.ndarray, nb: np.ndarray, agree: float = 0.7, shar
     plate: 10 edges between its faces, a region of the top sheet glued to
     the bottom and 41 faces upside down at K = 200).  A 90-degree crease
     keeps its normals: they sit 45 degrees from both sides."""
-    dots = np.abs(np.einsum("nk,nmk->nm", normals, normals[nb]))
-    bad = np.flatnonzero((dots < agree).mean(axis=1) >= share)
+    # per coordinate on row blocks: the (n, k, 3) gather of all neighbour
+    # normals at once took 1.7 s at 10^6 points here
+    bad_parts = []
+    for a in range(0, normals.shape[0], 32768):
+        b = min(normals.shape[0], a + 32768)
+        nbb = nb[a:b]
+        dots = normals[a:b, 0][:, None] * normals[:, 0][nbb]
+        for c in (1, 2):
+            dots += normals[a:b, c][:, None] * normals[:, c][nbb]
+        bad_parts.append(a + np.flatnonzero((np.abs(dots) < agree).mean(axis=1) >= share))
+    bad = np.concatenate(bad_parts) if bad_parts else np.zeros(0, np.int64)
     if bad.size == 0:
         return normals
     nn = normals[nb[bad]]
@@ -72,6 +86,53 @@ def repair_normals(normals: np.ndarray, nb: np.ndarray, agree: float = 0.7, shar
     return out
 
 
+def graph_edges_reference(points: np.ndarray, normals: np.ndarray, nb: np.ndarray, dist: np.ndarray, spacing: np.ndarray,
+                          tangent_cut: float = 0.5, length_cut: float = 3.0) -> np.ndarray:
+    """NumPy float64 reference of ``kernels/graph_edges.cl``: ``(n, k) bool``,
+    is the edge from each point to each of its neighbours ``nb (n, k)`` (at
+    ``dist (n, k)``) neither across a thin part nor over a gap."""
+    n = points.shape[0]
+    out = np.empty(nb.shape, bool)
+    # per coordinate on (rows, k) blocks that stay in cache (10^6 points: 2.3 -> 0.8 s here)
+    for a in range(0, n, 32768):
+        b = min(n, a + 32768)
+        nbb, ln = nb[a:b], np.maximum(dist[a:b], 1e-300)
+        dp = np.zeros(nbb.shape)
+        dq = np.zeros(nbb.shape)
+        for c in range(3):
+            x = points[:, c]
+            dc = x[nbb] - x[a:b, None]
+            dp += dc * normals[a:b, c][:, None]
+            dq += dc * normals[:, c][nbb]
+        ok = ~((np.abs(dp) > tangent_cut * ln) & (np.abs(dq) > tangent_cut * ln))
+        ok &= ln <= length_cut * np.minimum(spacing[a:b, None], spacing[nbb])
+        out[a:b] = ok
+    return out
+
+
+def graph_edges(points: np.ndarray, normals: np.ndarray, nb: np.ndarray, dist: np.ndarray, spacing: np.ndarray,
+                tangent_cut: float = 0.5, length_cut: float = 3.0, device: "_device.Device | str | None" = None) -> np.ndarray:
+    """:func:`graph_edges_reference` on OpenCL (float32, centred): ``(n, k) bool``.
+    About 20x faster than the NumPy blocks (10^6 points, 16 neighbours: 0.9 s)."""
+    from . import device as _device
+
+    dev = _device.get_device(device)
+    n, k = nb.shape
+    if n == 0 or k == 0:
+        return np.zeros(nb.shape, bool)
+    f4 = np.zeros((n, 4), np.float32)
+    f4[:, :3] = points - points.mean(axis=0)
+    n4 = np.zeros((n, 4), np.float32)
+    n4[:, :3] = normals
+    kern = dev.kernel("graph_edges", "graph_edges")
+    ls = dev.local_size("graph_edges")
+    out = dev.empty(n * k)
+    dev.run(kern, "graph_edges", -(-n // ls) * ls, dev.to_device(f4), dev.to_device(n4), dev.to_device(nb.astype(np.int32)),
+            dev.to_device(dist.astype(np.float32)), dev.to_device(spacing.astype(np.float32)), np.int32(n), np.int32(k),
+            np.float32(tangent_cut), np.float32(length_cut), out)
+    return dev.read(out, np.empty((n, k), np.uint8)).astype(bool)
+
+
 def _workers(queries: int, k: int) -> int:
     """Threads for a KD-tree query of ``queries`` points, ``k`` neighbours
     each: they pay from about 2,000 neighbours in all (measured here on the
@@ -83,8 +144,10 @@ def _workers(queries: int, k: int) -> int:
 class PointSurface(Surface):
     """The surface sampled by an unorganised point cloud."""
 
-    def __init__(self, points: np.ndarray, normals: np.ndarray, k: int = 16, tangent_cut: float = 0.5, length_cut: float = 3.0):
+    def __init__(self, points: np.ndarray, normals: np.ndarray, k: int = 16, tangent_cut: float = 0.5, length_cut: float = 3.0,
+                 device: "_device.Device | str | None" = None):
         self.tangent_cut = tangent_cut  # the fits' one-sheet test uses the graph's cut
+        self.device = device
         self.points = np.asarray(points, np.float64)
         self.normals = np.asarray(normals, np.float64)
         self.tree = cKDTree(self.points)
@@ -97,25 +160,10 @@ class PointSurface(Surface):
         self.spacing = dist[:, m // 2] if m % 2 else 0.5 * (dist[:, m // 2 - 1] + dist[:, m // 2])
         self.normals = repair_normals(self.normals, nb)
         # an edge that runs along both normals crosses a thin part; one much
-        # longer than both ends' spacing bridges a gap.  Per coordinate on
-        # (rows, k) blocks that stay in cache (10^6 points: 2.3 -> 0.8 s here)
-        ii_parts, jj_parts = [], []
-        for a in range(0, n, 32768):
-            b = min(n, a + 32768)
-            nbb, ln = nb[a:b], np.maximum(dist[a:b], 1e-300)
-            dp = np.zeros(nbb.shape)
-            dq = np.zeros(nbb.shape)
-            for c in range(3):
-                x = self.points[:, c]
-                dc = x[nbb] - x[a:b, None]
-                dp += dc * self.normals[a:b, c][:, None]
-                dq += dc * self.normals[:, c][nbb]
-            ok = ~((np.abs(dp) > tangent_cut * ln) & (np.abs(dq) > tangent_cut * ln))
-            ok &= ln <= length_cut * np.minimum(self.spacing[a:b, None], self.spacing[nbb])
-            r, col = np.nonzero(ok)
-            ii_parts.append(r + a)
-            jj_parts.append(nbb[r, col])
-        ii, jj = np.concatenate(ii_parts), np.concatenate(jj_parts)
+        # longer than both ends' spacing bridges a gap (kernels/graph_edges.cl)
+        ok = graph_edges(self.points, self.normals, nb, dist, self.spacing, tangent_cut, length_cut, device)
+        r, col = np.nonzero(ok)
+        ii, jj = r, nb[r, col]
         lo, hi = np.minimum(ii, jj), np.maximum(ii, jj)
         key = unique1d((lo * n + hi)[lo != hi])  # 1-D keys: far faster than unique rows
         self.edges = np.stack([key // n, key % n], 1)
@@ -123,7 +171,7 @@ class PointSurface(Surface):
         self._fitted: np.ndarray | None = None
 
     def restrict(self, keep: np.ndarray) -> "PointSurface":
-        return PointSurface(self.points[keep], self.normals[keep], tangent_cut=self.tangent_cut)
+        return PointSurface(self.points[keep], self.normals[keep], tangent_cut=self.tangent_cut, device=self.device)
 
     def border(self, idx: np.ndarray, k: int = 32, gap_deg: float = 120.0) -> np.ndarray:
         """``(m,) bool``: points ``idx (m,)`` whose ``k`` nearest neighbours,
