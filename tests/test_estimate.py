@@ -75,6 +75,28 @@ def test_double_torus(k):
     assert_cts(estimate(shapes.double_torus(), k), genus=2, loops=0)
 
 
+@pytest.mark.parametrize("name, k, seed, genus, loops", [
+    ("bun000.ply", 146, 523, 0, 1),
+    ("bun000.ply", 260, 74987, 0, 1),
+    ("rocker-arm.obj", 196, 87146, 1, 0),
+])
+def test_cases_found_exploring_random_k_and_seeds(name, k, seed, genus, loops):
+    """Random K and seeds on the data files (670 draws): bun000 raised at 6
+    of them (a piece of the data three patches large is one lone triangle of
+    the dual; its rim was "filled" by the same face again, a duplicate);
+    the rocker arm points kept a 7-patch hole open whose second fill lies
+    on the data everywhere but over a crease (54 and 73 degrees from two
+    patches' planes, over the 45 that a partial fill allows)."""
+    p = data_file(name)
+    if name == "bun000.ply":
+        r = estimate(io.read_points(p), k, seed=seed, adapt_iterations=0)
+        t = assert_cts(r, genus=genus, components=None)
+        assert t.boundary_loops >= loops and t.euler == 2 * t.components - t.boundary_loops
+        assert_each_component_open(r.faces)
+    else:
+        assert_cts(estimate(io.read_mesh(p)[0], k, seed=seed, adapt_iterations=0), genus=genus, loops=loops)
+
+
 def test_a_hole_off_the_data_border_is_refined_not_kept():
     """Found exploring: a double torus at K = 34 (seed 76403), two patches
     round a tube, left a dual hole of 11 patches that the probes rightly

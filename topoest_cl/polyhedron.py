@@ -389,15 +389,18 @@ def _on_data_part(
     45 degrees of its three patches' planes (a fill across a cylinder's rim
     stands at right angles to them).  The bunny's base at K = 400 and 800
     has four holes with strips of data between them; the dual's hole took
-    them all in, one loop of 26-36 patches, and left the strips unmeshed."""
+    them all in, one loop of 26-36 patches, and left the strips unmeshed.
+    Also: does every probe of the whole fill lie on the loop's own data
+    (whatever the triangles' slopes)?"""
     probe = _probe_fill(tris, loop, centroids, tree, labels, used, strict=True)
     if probe is None:
-        return []
+        return [], False
     in_gap, covered, nrm = probe
     T = np.asarray(tris, np.int64)
     flat = (np.abs(np.einsum("tk,tjk->tj", nrm, normals[T])) > np.cos(np.radians(45.0))).all(axis=1)
-    keep = ~in_gap.any(axis=1) & covered.all(axis=1) & flat
-    return [t for t, k in zip(tris, keep.tolist()) if k]
+    on_data = ~in_gap.any(axis=1) & covered.all(axis=1)
+    keep = on_data & flat
+    return [t for t, k in zip(tris, keep.tolist()) if k], bool(on_data.all())
 
 
 def _dual_components(faces: np.ndarray, edges: np.ndarray, k: int) -> tuple[np.ndarray, np.ndarray]:
@@ -897,6 +900,7 @@ def build_dual(
         loops = boundary_loops(faces)
         e, c, fe = edges_of(faces)
         edge_set = {tuple(x) for x in e.tolist()}
+        face_keys = set(map(tuple, np.sort(faces, axis=1).tolist())) if any(len(lp) == 3 for lp in loops) else set()
         apex = _border_apex(faces, e, c, fe)
         comp_of, comp_size = _dual_components(faces, e, k)
         added = []
@@ -914,6 +918,12 @@ def build_dual(
             if border is not None and border_share(lp, labels, border) >= BORDER_SHARE:
                 kept_open.add(tuple(sorted(loop)))
                 openings.add(tuple(sorted(loop)))
+                continue
+            if len(loop) == 3 and tuple(sorted(loop)) in face_keys:
+                # the rim of a lone triangle (a piece of the data three
+                # patches large): its fill would be the same face again
+                # (bun000, K = 146, seed 523: a duplicate face, and no model)
+                kept_open.add(tuple(sorted(loop)))
                 continue
             tris = _fill_loop(loop, centroids, edge_set, pat_set)
             if tris is None:
@@ -942,12 +952,15 @@ def build_dual(
             if opening and untried:
                 partial_tried.add(key)
                 whole = fill or tris
-                part = _on_data_part(whole, lp, centroids, normals, tree, labels, used)
-                if len(part) == len(whole):
+                part, on_data = _on_data_part(whole, lp, centroids, normals, tree, labels, used)
+                if on_data:
                     # all of the fill lies on the data: the gap one probe
                     # found is the sampling's own (a torus at 14 points per
                     # patch: 1 probe of 78, 6 random K and seeds opened; at
-                    # K = 154, seed 54911, a 7-patch hole, 1 probe of 65)
+                    # K = 154, seed 54911, a 7-patch hole, 1 probe of 65;
+                    # the rocker arm points at K = 196, seed 87146: a fill
+                    # on the data over a crease, 54 and 73 degrees from two
+                    # patches' planes)
                     opening = False
                 elif part and len(loop) >= PARTIAL_MIN:
                     # a large opening may hold data beside its gap: that
