@@ -412,6 +412,47 @@ def test_duplicate_points_are_merged():
     np.testing.assert_array_equal(r.labels[6000:], r.labels[:2000])
 
 
+def test_subdivide_midpoints_keeps_the_surface():
+    from topoest_cl.surface import subdivide_midpoints
+
+    v, f = io.read_mesh(data_file("fandisk.obj"))
+    v2, f2 = subdivide_midpoints(v, f)
+    t, t2 = analyse(v, f), analyse(v2, f2)
+    assert f2.shape == (4 * len(f), 3) and len(v2) == len(v) + t.E
+    np.testing.assert_array_equal(v2[: len(v)], v)
+    assert t2.is_cts and (t2.genus, t2.boundary_loops, t2.euler) == (t.genus, t.boundary_loops, t.euler)
+    area = lambda x, g: np.linalg.norm(np.cross(x[g[:, 1]] - x[g[:, 0]], x[g[:, 2]] - x[g[:, 0]]), axis=1)  # noqa: E731
+    np.testing.assert_allclose(area(v2, f2).sum(), area(v, f).sum(), rtol=1e-12)
+    # the same winding: each new face's normal is its parent's
+    n = np.cross(v[f[:, 1]] - v[f[:, 0]], v[f[:, 2]] - v[f[:, 0]])
+    n2 = np.cross(v2[f2[:, 1]] - v2[f2[:, 0]], v2[f2[:, 2]] - v2[f2[:, 0]])
+    assert ((n2.reshape(4, len(f), 3) * n[None]).sum(axis=2) > 0).all()
+
+
+def test_a_coarse_input_mesh_is_subdivided_for_a_large_k():
+    """The rocker arm mesh has 10,044 vertices; T = 9,000 needs K = 1,513,
+    6.6 vertices per patch: the mesh is subdivided once (its surface
+    unchanged) instead of refused.  Its points alone are still refused."""
+    import open3d as o3d
+
+    v, f = io.read_mesh(data_file("rocker-arm.obj"))
+    r = estimate((v, f), 1513)
+    assert_cts(r, genus=1, loops=0)
+    assert r.stats["input_subdivisions"] == 1 and r.stats["duplicates_merged"] == 0
+    assert r.labels.shape == (len(v),) and (r.labels >= 0).all()
+    assert 8500 < r.stats["T"] < 9500
+    scene = o3d.t.geometry.RaycastingScene()
+    scene.add_triangles(o3d.core.Tensor(v.astype(np.float32)), o3d.core.Tensor(f.astype(np.uint32)))
+    d = scene.compute_distance(o3d.core.Tensor(r.vertices.astype(np.float32))).numpy()
+    assert d.max() <= 1e-4 * np.linalg.norm(np.ptp(v, axis=0))
+    with pytest.raises(ValueError, match="fewer than 8 points"):
+        estimate(v, 1513)
+    # a tetrahedron cannot hold 100 patches even after 3 subdivisions (130 vertices)
+    tet = (np.array([[0.0, 0, 0], [1, 0, 0], [0, 1, 0], [0, 0, 1]]), np.array([[0, 2, 1], [0, 1, 3], [0, 3, 2], [1, 2, 3]]))
+    with pytest.raises(ValueError, match="4 vertices, 130 after 3 subdivisions"):
+        estimate(tet, 100)
+
+
 @pytest.mark.parametrize(
     "data,k,match",
     [

@@ -17,7 +17,7 @@ from .polyhedron import boundary_loops, border_share, build_dual
 from .metrics import HAUSDORFF_SAMPLES
 from .report import ANGLE_BINS, angle_histogram, quality
 from .subcluster import subcluster
-from .surface import MeshSurface, PointSurface, Surface
+from .surface import MeshSurface, PointSurface, Surface, subdivide_midpoints
 from .topology import analyse, face_adjacency, orient_faces
 from .triangulation import fan_triangulate, patch_polygons
 from .validate import MIN_POINTS_PER_PATCH, as_points, check_k
@@ -161,6 +161,8 @@ class _Prepared:
     keep: np.ndarray  # (n_distinct,) bool: not an outlier
     n_out: int
     timings: dict[str, float]
+    n_work: int  # points before merging duplicates (more than n where a mesh was subdivided)
+    subdivisions: int  # midpoint subdivisions of an input mesh too coarse for k
 
 
 def _check_params(adapt_iterations: object) -> None:
@@ -175,10 +177,22 @@ def _prepare(data: object, ks: list[int], device: "_device.Device | str | None" 
     t0 = time.perf_counter()
     pts_in, faces_in = load_input(data)
     n = pts_in.shape[0]
-    ks = [check_k(k, n) for k in ks]
+    work, work_faces, subdivisions = pts_in, faces_in, 0
+    if faces_in is not None:
+        # a mesh with too few vertices for k patches is subdivided (flat, at
+        # edge mid-points: the same surface, the same connectivity refined)
+        while work.shape[0] < MIN_POINTS_PER_PATCH * max(ks) and subdivisions < MAX_SUBDIVISIONS:
+            work, work_faces = subdivide_midpoints(work, work_faces)
+            subdivisions += 1
+    if subdivisions and work.shape[0] < MIN_POINTS_PER_PATCH * max(ks):
+        raise ValueError(
+            f"k={max(ks)} is too large for this mesh: {n} vertices, {work.shape[0]} after {subdivisions} subdivisions, "
+            f"and the topology stage needs {MIN_POINTS_PER_PATCH} per patch; use k <= {work.shape[0] // MIN_POINTS_PER_PATCH}"
+        )
+    ks = [check_k(k, work.shape[0]) for k in ks]
     # duplicate points (repeated scans of one spot) are merged: they carry no
     # surface information and would give zero-length graph edges
-    pts, inverse = _unique_rows(pts_in)
+    pts, inverse = _unique_rows(work)
     # space-filling order: every neighbour gather later on stays in cache
     # (measured on 10^6 sampled points: the surface graph 7.5 -> 5.4 s)
     order = _morton_order(pts)
@@ -186,8 +200,8 @@ def _prepare(data: object, ks: list[int], device: "_device.Device | str | None" 
     rank[order] = np.arange(order.size)
     pts, inverse = pts[order], rank[inverse]
     faces = None
-    if faces_in is not None:
-        faces = inverse[faces_in]
+    if work_faces is not None:
+        faces = inverse[work_faces]
         faces = faces[(faces[:, 0] != faces[:, 1]) & (faces[:, 1] != faces[:, 2]) & (faces[:, 0] != faces[:, 2])]
     for k in ks:
         if pts.shape[0] < k:
@@ -219,7 +233,8 @@ def _prepare(data: object, ks: list[int], device: "_device.Device | str | None" 
     timings["surface"] += time.perf_counter() - t0
     for k in ks:
         check_k(k, surface.points.shape[0])
-    return _Prepared(pts_in, faces_in, inverse, pts.shape[0], surface, keep, n_out, timings)
+    # the input's own vertices come first in a subdivided mesh
+    return _Prepared(pts_in, faces_in, inverse[:n], pts.shape[0], surface, keep, n_out, timings, work.shape[0], subdivisions)
 
 
 def estimate(
@@ -239,7 +254,9 @@ def estimate(
     Voronoi patches, then ``adapt_iterations`` steps of the mass-spring
     adaptation (m, gamma, c, dt: paper §V; 0 keeps the fan mesh).  Several
     disconnected objects are each meshed (the result then has several
-    components); isolated outliers are dropped and counted.
+    components); isolated outliers are dropped and counted.  An input mesh
+    with fewer than 8 vertices per patch is first subdivided at its edge
+    mid-points (up to 3 times; ``stats["input_subdivisions"]``).
     """
     _check_params(adapt_iterations)
     prep = _prepare(data, [k], device)
@@ -283,6 +300,11 @@ def estimate_multires(
         _mesh_refined(prep, part, kk, device=device, adapt_iterations=int(adapt_iterations), params=(m, gamma, c, dt), seed=seed)
         for kk, part in zip(ks_list, parts)
     ]
+
+
+#: An input mesh with fewer than MIN_POINTS_PER_PATCH vertices per patch is
+#: subdivided at its edge mid-points, at most this many times (64x the vertices).
+MAX_SUBDIVISIONS = 3
 
 
 #: Rounds of local refinement where the dual leaves patches without a junction.
@@ -538,7 +560,8 @@ def _mesh(
         "junctions_4": int(_count_four_junctions(df, junctions, cents)),
         "outliers_dropped": prep.n_out + sub["dropped"],
         "unmeshed_points": unmeshed,
-        "duplicates_merged": int(prep.pts_in.shape[0] - prep.n_distinct),
+        "duplicates_merged": int(prep.n_work - prep.n_distinct),
+        "input_subdivisions": prep.subdivisions,
         "isolated_patches": int(dual.stats.get("isolated_patches", 0)),
         "holes_filled": int(dual.stats.get("filled", 0)),
         "hinges_cut": int(dual.stats.get("hinges", 0)),

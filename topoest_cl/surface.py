@@ -351,6 +351,21 @@ class PointSurface(Surface):
         return self._fits[idx]
 
 
+def subdivide_midpoints(vertices: np.ndarray, faces: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Flat 1-to-4 subdivision: vertices ``(V + E, 3)`` (the input's first,
+    then one at each edge's mid-point) and faces ``(4F, 3)`` with the input's
+    winding; the surface is unchanged."""
+    from .topology import edges_of
+
+    v, f = np.asarray(vertices, np.float64), np.asarray(faces, np.int64)
+    e, _, fe = edges_of(f)
+    mid = v.shape[0] + fe  # (F, 3): the new vertex on edge (corner t, corner t + 1)
+    a, b, c = f[:, 0], f[:, 1], f[:, 2]
+    ab, bc, ca = mid[:, 0], mid[:, 1], mid[:, 2]
+    out = np.concatenate([np.stack(t, 1) for t in ((a, ab, ca), (ab, b, bc), (ca, bc, c), (ab, bc, ca))])
+    return np.concatenate([v, 0.5 * (v[e[:, 0]] + v[e[:, 1]])]), out
+
+
 def closest_on_triangles(p: np.ndarray, a: np.ndarray, b: np.ndarray, c: np.ndarray) -> np.ndarray:
     """Closest points ``(M, 3)`` to ``p (M, 3)`` on triangles ``(a, b, c)``
     (each ``(M, 3)``): Ericson's region test (Real-Time Collision Detection,
