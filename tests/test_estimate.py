@@ -79,6 +79,8 @@ def test_double_torus(k):
     ("bun000.ply", 146, 523, 0, 1),
     ("bun000.ply", 260, 74987, 0, 1),
     ("rocker-arm.obj", 196, 87146, 1, 0),
+    ("fandisk.obj", 538, 16727, 0, 0),
+    ("fandisk.obj", 630, 71477, 0, 0),
 ])
 def test_cases_found_exploring_random_k_and_seeds(name, k, seed, genus, loops):
     """Random K and seeds on the data files (670 draws): bun000 raised at 6
@@ -86,7 +88,10 @@ def test_cases_found_exploring_random_k_and_seeds(name, k, seed, genus, loops):
     the dual; its rim was "filled" by the same face again, a duplicate);
     the rocker arm points kept a 7-patch hole open whose second fill lies
     on the data everywhere but over a crease (54 and 73 degrees from two
-    patches' planes, over the 45 that a partial fill allows)."""
+    patches' planes, over the 45 that a partial fill allows).  The fandisk
+    points made a handle at 2 of about 300 draws: the graph had an edge
+    across a groove (0.2 long, 1.1 round by the surface), offset 0.46 and
+    0.95 of its length along the two normals, under the 0.5 cut for one."""
     p = data_file(name)
     if name == "bun000.ply":
         r = estimate(io.read_points(p), k, seed=seed, adapt_iterations=0)
