@@ -13,7 +13,7 @@ from . import device as _device
 from .adjacency import patch_adjacency
 from .normals import mesh_normals, point_normals
 from .partition import partition
-from .polyhedron import boundary_loops, border_share, build_dual
+from .polyhedron import boundary_loops, build_dual
 from .metrics import HAUSDORFF_SAMPLES
 from .report import ANGLE_BINS, angle_histogram, quality
 from .subcluster import subcluster
@@ -414,9 +414,19 @@ def _false_openings(surface: Surface, labels: np.ndarray, dual) -> np.ndarray:
     out = np.zeros(dual.opening.size if dual.opening is not None else 0, bool)
     if dual.opening is None or not dual.opening.any():
         return out
-    for loop in boundary_loops(dual.faces):
-        lp = np.asarray(loop)
-        if dual.opening[lp].all() and border_share(lp, labels, surface.border) < FALSE_OPENING_SHARE:
+    loops = [np.asarray(lp) for lp in boundary_loops(dual.faces) if dual.opening[np.asarray(lp)].all()]
+    if not loops:
+        return out
+    # one border test for the points of all the loops' patches (a query per
+    # loop cost 6 ms each on the bunny, K = 800)
+    on_loop = np.zeros(out.size, bool)
+    for lp in loops:
+        on_loop[lp] = True
+    pts = np.flatnonzero((labels >= 0) & on_loop[np.maximum(labels, 0)])
+    has_border = np.zeros(out.size, bool)
+    has_border[labels[pts[surface.border(pts)]]] = True
+    for lp in loops:
+        if has_border[lp].mean() < FALSE_OPENING_SHARE:
             out[lp] = True
     return out
 
