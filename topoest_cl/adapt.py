@@ -14,7 +14,7 @@ refreshed on the host every few steps) and the fold check and undo
 point on the input triangles around a vertex that walks with each node
 (``kernels/project_mesh.cl``; the exact closest triangle is found with open3d
 every few steps): a point on the mesh always, and 1.5-2x faster than an
-open3d query per step on the host (bunny mesh, K = 800: 174 -> 90 ms for
+open3d query per step on the host (bunny mesh, K = 800: 174 -> 69-96 ms for
 the 50 steps).  ``use_kernel=False`` projects exactly (open3d) every step.
 
 Sign convention: eq. (7) reads f - gamma v - g with g = sum_j s_ij; we take
