@@ -92,6 +92,13 @@ def test_border_share_counts_patches_with_a_border_point():
     share = border_share(np.array([0, 1, 2, 3]), labels, lambda idx: on[idx])
     assert share == 0.5 and share >= BORDER_SHARE
     assert border_share(np.array([1, 3]), labels, lambda idx: on[idx]) == 0.0
+    # several loops, one border test
+    from topoest_cl.polyhedron import border_shares
+
+    calls = []
+    test = lambda idx: (calls.append(len(idx)), on[idx])[1]  # noqa: E731
+    np.testing.assert_array_equal(border_shares([np.array([0, 1, 2, 3]), np.array([1, 3]), np.array([2])], labels, test), [0.5, 0.0, 1.0])
+    assert calls == [7] and border_shares([], labels, test).size == 0
 
 
 def test_smooth_fits_keep_their_quadric():

@@ -475,7 +475,7 @@ class _DeviceSteps:
             self.dev.run(self.proj, self._proj_name, self.items_p, self.xs, self.hint, *self.mesh_bufs, self.xb[a], self.nb[a],
                          self.fixed, np.int32(self.n), self.xb[b], self.nb[b], self.dispb, np.int32(off))
         elif host_projection is None:
-            self.dev.run(self.proj, "project_nodes", self.items_p, self.xs, self.fit, self.xb[a], self.nb[a], self.fixed,
+            self.dev.run(self.proj, self._proj_name, self.items_p, self.xs, self.fit, self.xb[a], self.nb[a], self.fixed,
                          np.int32(self.n), self.xb[b], self.nb[b], self.dispb, np.int32(off))
         else:
             x_prev, q = self._get(self.xb[a]), self.spring_out()

@@ -13,7 +13,7 @@ from . import device as _device
 from .adjacency import patch_adjacency
 from .normals import mesh_normals, point_normals
 from .partition import partition
-from .polyhedron import boundary_loops, build_dual
+from .polyhedron import border_shares, boundary_loops, build_dual
 from .metrics import HAUSDORFF_SAMPLES
 from .report import ANGLE_BINS, angle_histogram, quality
 from .subcluster import subcluster
@@ -415,18 +415,8 @@ def _false_openings(surface: Surface, labels: np.ndarray, dual) -> np.ndarray:
     if dual.opening is None or not dual.opening.any():
         return out
     loops = [np.asarray(lp) for lp in boundary_loops(dual.faces) if dual.opening[np.asarray(lp)].all()]
-    if not loops:
-        return out
-    # one border test for the points of all the loops' patches (a query per
-    # loop cost 6 ms each on the bunny, K = 800)
-    on_loop = np.zeros(out.size, bool)
-    for lp in loops:
-        on_loop[lp] = True
-    pts = np.flatnonzero((labels >= 0) & on_loop[np.maximum(labels, 0)])
-    has_border = np.zeros(out.size, bool)
-    has_border[labels[pts[surface.border(pts)]]] = True
-    for lp in loops:
-        if has_border[lp].mean() < FALSE_OPENING_SHARE:
+    for lp, share in zip(loops, border_shares(loops, labels, surface.border)):
+        if share < FALSE_OPENING_SHARE:
             out[lp] = True
     return out
 
@@ -620,7 +610,8 @@ def _morton_order(points: np.ndarray) -> np.ndarray:
     span = float(np.ptp(points, axis=0).max()) or 1.0
     q = np.minimum(((points - lo) / span * (2**21 - 1)).astype(np.uint64), np.uint64(2**21 - 1))
     # spread each axis's 21 bits three apart with the usual shift-and-mask
-    # steps (5 per axis instead of a loop over the 63 bits: 7.5 -> 2 ms here)
+    # steps (5 per axis instead of a loop over the 63 bits; 35,000 points,
+    # the argsort included: 9.7 -> 6.4 ms here)
     code = np.zeros(points.shape[0], np.uint64)
     for d in range(3):
         x = q[:, d].copy()

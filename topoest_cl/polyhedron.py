@@ -487,12 +487,22 @@ BORDER_SHARE = 0.5
 STRIP_RIM = 2.5
 
 
+def border_shares(loops: "list[np.ndarray]", labels: np.ndarray, border) -> np.ndarray:
+    """Share of each loop's patches with a point on a border of the data
+    (``border``: point ids ``(m,)`` -> ``(m,) bool``) ``(len(loops),)``; one
+    border test for the points of all of them (a test per loop cost 6 ms
+    each on the bunny, K = 800)."""
+    loops = [np.asarray(lp, np.int64) for lp in loops]
+    if not loops:
+        return np.zeros(0)
+    pts = np.flatnonzero(np.isin(labels, np.concatenate(loops)))
+    hit = labels[pts[border(pts)]]
+    return np.array([np.isin(lp, hit).mean() for lp in loops])
+
+
 def border_share(loop: np.ndarray, labels: np.ndarray, border) -> float:
-    """Share of the ``loop``'s patches with a point on a border of the data
-    (``border``: point ids ``(m,)`` -> ``(m,) bool``)."""
-    pts = np.flatnonzero(np.isin(labels, loop))
-    on = pts[border(pts)]
-    return float(np.isin(loop, labels[on]).mean())
+    """:func:`border_shares` of one loop."""
+    return float(border_shares([loop], labels, border)[0])
 
 
 def _twisted_faces(faces: np.ndarray, votes: np.ndarray) -> np.ndarray:
