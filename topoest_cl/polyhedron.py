@@ -907,7 +907,13 @@ def build_dual(
             stats["removed"] += int(drop.sum())
             continue
         # 4. holes of the dual where the data goes on: fill them
-        loops = boundary_loops(faces)
+        loops = [lp for lp in boundary_loops(faces) if len(lp) <= max_hole and tuple(sorted(lp)) not in kept_open]
+        if not loops:
+            # nothing to judge (the last round, as a rule): the edge sets
+            # below cost a fifth of the model here (bunny points, K = 800)
+            if changed:
+                continue
+            break
         e, c, fe = edges_of(faces)
         edge_set = {tuple(x) for x in e.tolist()}
         face_keys = set(map(tuple, np.sort(faces, axis=1).tolist())) if any(len(lp) == 3 for lp in loops) else set()
@@ -917,8 +923,6 @@ def build_dual(
         used = np.zeros(k, bool)
         used[faces.reshape(-1)] = True
         for loop in loops:
-            if len(loop) > max_hole or tuple(sorted(loop)) in kept_open:
-                continue
             lp = np.array(loop)
             if strip_border is not None and len(loop) >= STRIP_RIM * np.sqrt(comp_size[comp_of[lp[0]]]):
                 if border_share(lp, labels, strip_border) >= BORDER_SHARE:

@@ -28,14 +28,28 @@ def subcluster(labels: np.ndarray, edges: np.ndarray, min_size: int, max_rounds:
     lab = np.asarray(labels, np.int64).copy()
     n = lab.shape[0]
     stats = {"split": 0, "merged": 0, "dropped": 0}
+    e = np.asarray(edges, np.int64)
+    # after the first round only the patches that took in a small piece can
+    # be in pieces again: later rounds look at their points alone (with row
+    # gathers: bunny points, K = 800, 24.5 -> 10.5 ms; bun000, K = 400,
+    # 46 -> 28 ms)
+    active: np.ndarray | None = None
     for _ in range(max_rounds):
-        a, b = edges[:, 0], edges[:, 1]
-        ok = (lab[a] >= 0) & (lab[b] >= 0)
-        a, b = a[ok], b[ok]
-        inside = lab[a] == lab[b]
+        le = lab[e]
+        eo, lo = e, le
+        if (lab < 0).any():
+            # np.take on rows: 2-D fancy indexing costs several times as much
+            ok = np.flatnonzero((le[:, 0] >= 0) & (le[:, 1] >= 0))
+            eo, lo = np.take(e, ok, axis=0), np.take(le, ok, axis=0)
+        a, b, la, lb = eo[:, 0], eo[:, 1], lo[:, 0], lo[:, 1]
+        inside = la == lb
+        if active is not None:
+            inside &= active[la]
         g = coo_matrix((np.ones(int(inside.sum())), (a[inside], b[inside])), shape=(n, n))
         _, comp = connected_components(g, directed=False)
         comp = np.where(lab >= 0, comp, -1)
+        if active is not None:
+            comp = np.where(active[np.maximum(lab, 0)], comp, -1)
         valid = comp >= 0
         csize = np.bincount(comp[valid], minlength=comp.max() + 1)
         # the largest piece of each patch keeps the patch
@@ -62,9 +76,12 @@ def subcluster(labels: np.ndarray, edges: np.ndarray, min_size: int, max_rounds:
             is_small[small] = True
             # cross edges from a small piece to other patches: vote for the target
             ca, cb = comp[a], comp[b]
-            cross = lab[a] != lab[b]
+            cross = la != lb
             src = np.concatenate([ca[cross], cb[cross]])
-            tgt = np.concatenate([lab[b][cross], lab[a][cross]])
+            tgt = np.concatenate([lb[cross], la[cross]])
+            # (comp is -1 off the active patches: never a small piece)
+            keep = src >= 0
+            src, tgt = src[keep], tgt[keep]
             m = is_small[src]
             src, tgt = src[m], tgt[m]
             target = np.full(csize.size, -1, np.int64)
@@ -80,7 +97,12 @@ def subcluster(labels: np.ndarray, edges: np.ndarray, min_size: int, max_rounds:
             new_lab[sel] = target[comp[sel]]
             stats["merged"] += int((target[small] >= 0).sum())
             stats["dropped"] += int(csize[small][target[small] < 0].sum())
+        took = target[small][target[small] >= 0] if small.size else np.zeros(0, np.int64)
         lab = new_lab
+        if took.size == 0:
+            break
+        active = np.zeros(int(lab.max()) + 1, bool)
+        active[took] = True
     # renumber 0..K'-1
     used = unique1d(lab[lab >= 0])
     remap = np.full(lab.max() + 2, -1, np.int64)
