@@ -169,3 +169,49 @@ def test_graph_edge_kernel_matches_numpy_reference(cl_device):
     ref2 = graph_edges_reference(p, nrm, nb, d, sp, tangent_cut=0.05, length_cut=1.2)
     got2 = graph_edges(p, nrm, nb, d, sp, tangent_cut=0.05, length_cut=1.2, device=cl_device)
     assert (got2 != ref2).mean() < 1e-4 and ref2.sum() < ref.sum()
+
+
+def _fits_both_ways(s: PointSurface, q: np.ndarray, allowed=None, labels=None):
+    out = []
+    for kernel in (False, True):
+        s.fit_kernel = kernel
+        fit = s._fit(q, allowed, labels, 16)
+        out.append((s._evaluate(q, *fit)[0], fit))
+    return out
+
+
+def test_fit_kernel_matches_the_numpy_reference(cl_device):
+    """kernels/fit.cl against PointSurface's NumPy fits, on every device: a
+    thin plate (its one-sheet test at work by the rim), the same plate
+    shrunk to 10^-3 and moved far off the origin (the damping of a fit
+    10^-3 across, float32 on centred coordinates), with and without
+    allowed patches."""
+    plate = shapes.thin_plate(30000, seed=5)
+    rng = np.random.default_rng(7)
+    for p in (plate, plate * 1e-3 + [40.0, -25.0, 10.0]):
+        s = PointSurface(p, point_normals(p), device=cl_device)
+        diag = float(np.linalg.norm(np.ptp(p, axis=0)))
+        i = rng.integers(0, len(p), 2000)
+        q = p[i] + rng.normal(0.0, 0.5, (2000, 3)) * s.spacing[i, None]
+        # patches: 8 x 8 columns of the plate (both sides and the rim in one)
+        cell = np.floor((p[:, :2] - p[:, :2].min(axis=0)) / (np.ptp(p[:, :2], axis=0) / 8.0 + 1e-12)).astype(int)
+        labels = np.minimum(cell[:, 0], 7) * 8 + np.minimum(cell[:, 1], 7)
+        allowed = np.stack([labels[i], labels[rng.integers(0, len(p), 2000)], np.full(2000, -1)], axis=1)
+        for a, lab in ((None, None), (allowed, labels)):
+            (x_ref, f_ref), (x_k, f_k) = _fits_both_ways(s, q, a, lab)
+            assert np.isfinite(x_k).all()
+            d = np.linalg.norm(x_k - x_ref, axis=1) / diag
+            assert d.max() < 1e-6, d.max()  # measured up to 7.5e-8
+            # the same frame (up to sign) and radius
+            assert (np.abs(np.einsum("ij,ij->i", f_k[3], f_ref[3])) > 0.999).mean() > 0.99
+            np.testing.assert_allclose(f_k[5], f_ref[5], rtol=1e-4, atol=1e-6 * diag)
+    # by the rim the one-sheet test drops the other side's points: without
+    # it the fits differ (so the comparison above covered it)
+    s = PointSurface(plate, point_normals(plate), device=cl_device)
+    rim = np.flatnonzero(np.abs(plate[:, :2]).max(axis=1) > 49.7)[:300]
+    q = plate[rim]
+    base = _fits_both_ways(s, q)
+    s.tangent_cut = 10.0
+    loose = _fits_both_ways(s, q)
+    for (x0, _), (x1, _) in zip(base, loose):
+        assert np.linalg.norm(x1 - x0, axis=1).max() > 1e-3

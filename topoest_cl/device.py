@@ -55,6 +55,8 @@ LOCAL_SIZE = {
     ("project_mesh_nodes", "gpu"): 64,
     ("graph_edges", "cpu"): 64,
     ("graph_edges", "gpu"): 64,
+    ("fit_quadrics", "cpu"): 16,
+    ("fit_quadrics", "gpu"): 64,
     ("fold_check", "cpu"): 64,
     ("fold_check", "gpu"): 64,
     ("revert_nodes", "cpu"): 64,

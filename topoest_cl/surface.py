@@ -145,6 +145,46 @@ def graph_edges(points: np.ndarray, normals: np.ndarray, nb: np.ndarray, dist: n
     return dev.read(out, np.empty((n, k), np.uint8)).astype(bool)
 
 
+def fit_quadrics(points: np.ndarray, normals: np.ndarray, queries: np.ndarray, nb: np.ndarray, valid: np.ndarray, m: int = 16,
+                 tangent_cut: float = 0.5, device: "_device.Device | str | None" = None, resident: dict | None = None) -> np.ndarray:
+    """The fits of :meth:`PointSurface._fit` on OpenCL (``kernels/fit.cl``,
+    float32, centred): ``(Q, 19)`` rows of centre, e1, e2, normal, the six
+    coefficients and the radius, for ``queries (Q, 3)`` over their candidate
+    neighbours ``nb (Q, C)`` (nearest first) where ``valid (Q, C)``.
+    ``resident``: a dict that keeps the points on the device between calls."""
+    from . import device as _device
+
+    dev = _device.get_device(device)
+    nq, cols = nb.shape
+    if nq == 0:
+        return np.zeros((0, 19))
+    if not 1 <= m <= 32:
+        raise ValueError(f"fit_quadrics: m={m} neighbours per fit is outside 1..32")
+    key = ("fit", id(dev))
+    held = resident.get(key) if resident is not None else None
+    if held is None:
+        centre = points.mean(axis=0)
+        f4 = np.zeros((points.shape[0], 4), np.float32)
+        f4[:, :3] = points - centre
+        n4 = np.zeros((points.shape[0], 4), np.float32)
+        n4[:, :3] = normals
+        held = (centre, dev.to_device(f4), dev.to_device(n4))
+        if resident is not None:
+            resident[key] = held
+    centre, xb, nrmb = held
+    q4 = np.zeros((nq, 4), np.float32)
+    q4[:, :3] = queries - centre
+    idx = np.where(valid, nb, -1).astype(np.int32)
+    kern = dev.kernel("fit", "fit_quadrics")
+    ls = dev.local_size("fit_quadrics")
+    out = dev.empty(nq * 19 * 4)
+    dev.run(kern, "fit_quadrics", -(-nq // ls) * ls, xb, nrmb, dev.to_device(q4), dev.to_device(idx), np.int32(nq), np.int32(cols),
+            np.int32(m), np.float32(tangent_cut), out)
+    fit = dev.read(out, np.empty((nq, 19), np.float32)).astype(np.float64)
+    fit[:, 0:3] += centre
+    return fit
+
+
 def _workers(queries: int, k: int) -> int:
     """Threads for a KD-tree query of ``queries`` points, ``k`` neighbours
     each: they pay from about 2,000 neighbours in all (measured here on the
@@ -181,6 +221,9 @@ class PointSurface(Surface):
         self.edges = np.stack([key // n, key % n], 1)
         self._fits: np.ndarray | None = None
         self._fitted: np.ndarray | None = None
+        #: fits on the device (``kernels/fit.cl``); False: the NumPy reference
+        self.fit_kernel = True
+        self._resident: dict = {}
 
     def restrict(self, keep: np.ndarray) -> "PointSurface":
         return PointSurface(self.points[keep], self.normals[keep], tangent_cut=self.tangent_cut, device=self.device)
@@ -235,6 +278,9 @@ class PointSurface(Surface):
                 dist[short], nb[short], valid[short] = d4, n4, v4
             few = valid.sum(axis=1) < 6
             valid[few] = np.isfinite(dist[few])
+        if self.fit_kernel:
+            t = fit_quadrics(self.points, self.normals, q, nb, valid, m, self.tangent_cut, self.device, self._resident)
+            return t[:, 0:3], t[:, 3:6], t[:, 6:9], t[:, 9:12], t[:, 12:18], t[:, 18:19]
         valid = self._one_sheet(nb, valid)
         # keep the m nearest valid neighbours (a stable sort keeps distance order)
         if nb.shape[1] > m:
@@ -246,7 +292,8 @@ class PointSurface(Surface):
             h = np.nanmedian(np.where(valid, dist, np.nan), axis=1) + 1e-300
         w = valid * np.exp(-((dist / (1.5 * h[:, None])) ** 2))
         w /= w.sum(axis=1, keepdims=True)
-        P = self.points[nb]
+        # np.take: 4x faster than fancy indexing with a 2-D index here
+        P = np.take(self.points, nb, axis=0)
         # batched matmuls: about 2x faster here than the equivalent einsums
         mu = (w[:, None, :] @ P)[:, 0, :]
         D = P - mu[:, None, :]
@@ -282,11 +329,11 @@ class PointSurface(Surface):
         182 vertices half the thickness inside (K = 400; none now), where
         patches wrap its rim.  Queries left with fewer than 6 neighbours
         keep them all."""
-        P = self.points[nb]
-        N = self.normals[nb]
+        P = np.take(self.points, nb, axis=0)
+        N = np.take(self.normals, nb, axis=0)
         ref = np.argmax(valid, axis=1)[:, None, None]
         D = P - np.take_along_axis(P, ref, 1)
-        ln = np.linalg.norm(D, axis=2)
+        ln = np.sqrt(np.einsum("qmk,qmk->qm", D, D))
         off_p = np.abs(np.einsum("qmk,qk->qm", D, np.take_along_axis(N, ref, 1)[:, 0, :]))
         off_j = np.abs(np.einsum("qmk,qmk->qm", D, N))
         cut = self.tangent_cut
@@ -425,6 +472,17 @@ class MeshSurface(Surface):
         self._on_border = np.zeros(self.points.shape[0], bool)
         self._on_border[e[c == 1].reshape(-1)] = True
         self._scene = None
+        self._spacing: np.ndarray | None = None
+
+    @property
+    def spacing(self) -> np.ndarray:
+        """Local sample spacing ``(n,)``: the mean length of each vertex's edges."""
+        if self._spacing is None:
+            e, n = self.edges, self.points.shape[0]
+            length = np.sqrt(np.einsum("ij,ij->i", *(2 * [self.points[e[:, 0]] - self.points[e[:, 1]]])))
+            total = np.bincount(e[:, 0], length, n) + np.bincount(e[:, 1], length, n)
+            self._spacing = total / np.maximum(np.bincount(e.reshape(-1), minlength=n), 1)
+        return self._spacing
 
     def border(self, idx: np.ndarray) -> np.ndarray:
         """``(m,) bool``: points ``idx (m,)`` on a border edge of the input mesh."""
