@@ -472,17 +472,6 @@ class MeshSurface(Surface):
         self._on_border = np.zeros(self.points.shape[0], bool)
         self._on_border[e[c == 1].reshape(-1)] = True
         self._scene = None
-        self._spacing: np.ndarray | None = None
-
-    @property
-    def spacing(self) -> np.ndarray:
-        """Local sample spacing ``(n,)``: the mean length of each vertex's edges."""
-        if self._spacing is None:
-            e, n = self.edges, self.points.shape[0]
-            length = np.sqrt(np.einsum("ij,ij->i", *(2 * [self.points[e[:, 0]] - self.points[e[:, 1]]])))
-            total = np.bincount(e[:, 0], length, n) + np.bincount(e[:, 1], length, n)
-            self._spacing = total / np.maximum(np.bincount(e.reshape(-1), minlength=n), 1)
-        return self._spacing
 
     def border(self, idx: np.ndarray) -> np.ndarray:
         """``(m,) bool``: points ``idx (m,)`` on a border edge of the input mesh."""
