@@ -72,7 +72,9 @@ def rest_lengths(vertices: np.ndarray, faces: np.ndarray, edges=None) -> tuple[n
     """Unique edges ``(E, 2)`` and their rest lengths ``(E,)`` (eqs. 11-12);
     ``edges``: :func:`topology.edges_of` of the faces, if already at hand."""
     v, f = np.asarray(vertices, np.float64), np.asarray(faces, np.int64)
-    area = 0.5 * np.linalg.norm(np.cross(v[f[:, 1]] - v[f[:, 0]], v[f[:, 2]] - v[f[:, 0]]), axis=1)
+    p = np.take(v, f, axis=0)
+    cr = np.cross(p[:, 1] - p[:, 0], p[:, 2] - p[:, 0])
+    area = 0.5 * np.sqrt(np.einsum("ij,ij->i", cr, cr))
     side = np.sqrt(4.0 * np.sqrt(3.0) / 3.0 * area)
     e, cnt, fe = edges if edges is not None else edges_of(f)
     total = np.bincount(fe.reshape(-1), weights=np.repeat(side, 3), minlength=len(e))
@@ -393,15 +395,10 @@ class _DeviceSteps:
         self.mesh = mesh is not None
         if self.mesh:
             mv, mf, mfn, ptr, idx = mesh
-            self.proj = dev.kernel("project_mesh", "project_mesh_nodes")
             self.mesh_bufs = [dev.to_device(SpringKernel._f4(mv)), dev.to_device(np.asarray(mf, np.int32).reshape(-1)),
                               dev.to_device(SpringKernel._f4(mfn)), dev.to_device(np.asarray(ptr, np.int32)),
                               dev.to_device(np.asarray(idx, np.int32))]
             self.hint = dev.empty(4 * self.n)
-        else:
-            self.proj = dev.kernel("project", "project_nodes")
-        self.fk = dev.kernel("folds", "fold_check")
-        self.rk = dev.kernel("folds", "revert_nodes")
         self._proj_name = "project_mesh_nodes" if self.mesh else "project_nodes"
         ls_p, ls_f, ls_r = (dev.local_size(k) for k in (self._proj_name, "fold_check", "revert_nodes"))
         self.items_p = -(-self.n // ls_p) * ls_p
@@ -434,6 +431,42 @@ class _DeviceSteps:
         dev.write(self.wb[0], was.astype(np.uint8))
         self._f4buf = np.empty((self.n, 4), np.float32)
         self._fold = np.empty(self.t, np.uint8)
+        # kernels with their arguments set once per buffer parity (a = the
+        # accepted positions, b = the new ones); only the step's offset
+        # into the displacement log changes
+        self._bound: dict[tuple[str, int], object] = {}
+        self._spring_consts: tuple | None = None
+
+    def _kernel(self, which: str, a: int):
+        k = self._bound.get((which, a))
+        if k is None:
+            dev, b = self.dev, 1 - a
+            if which == "spring":
+                sp = self.spring
+                k = dev.bound("springs", "spring_step", self.xb[a], sp.v, self.nb[a], sp.indptr, sp.nbr, sp.rest, sp.line,
+                              *self._spring_consts, np.int32(self.n), self.xs)
+            elif which == "proj" and self.mesh:
+                k = dev.bound("project_mesh", "project_mesh_nodes", self.xs, self.hint, *self.mesh_bufs, self.xb[a], self.nb[a],
+                              self.fixed, np.int32(self.n), self.xb[b], self.nb[b], self.dispb, np.int32(0))
+            elif which == "proj":
+                k = dev.bound("project", "project_nodes", self.xs, self.fit, self.xb[a], self.nb[a], self.fixed,
+                              np.int32(self.n), self.xb[b], self.nb[b], self.dispb, np.int32(0))
+            elif which == "fold":
+                k = dev.bound("folds", "fold_check", self.xb[b], self.xb[a], np.float32(Q_MIN), self.nb[b], self.faces, self.ref,
+                              self.wb[a], np.int32(self.t), self.foldb, self.wb[b])
+            else:
+                k = dev.bound("folds", "revert_nodes", self.vf_ptr, self.vf_idx, self.foldb, self.xb[a], self.nb[a],
+                              np.int32(self.n), self.xb[b], self.nb[b], self.spring.v, self.stopb, self.dispb, np.int32(0))
+            self._bound[(which, a)] = k
+        return k
+
+    def spring_step(self, c: float, gamma: float, m: float, dt: float) -> None:
+        """The spring step from the accepted positions into ``xs``."""
+        consts = (np.float32(c), np.float32(gamma), np.float32(1.0 / m), np.float32(dt))
+        if self._spring_consts != consts:
+            self._spring_consts = consts
+            self._bound = {key: k for key, k in self._bound.items() if key[0] != "spring"}
+        self.dev.launch(self._kernel("spring", self.cur), "spring_step", self.spring.items)
 
     def _get(self, buf) -> np.ndarray:
         return self.dev.read(buf, self._f4buf)[:, :3].astype(np.float64)
@@ -456,12 +489,12 @@ class _DeviceSteps:
 
     def _check_and_undo(self, a: int, b: int, off: int, read: bool) -> bool:
         dev = self.dev
-        dev.run(self.fk, "fold_check", self.items_f, self.xb[b], self.xb[a], np.float32(Q_MIN), self.nb[b], self.faces, self.ref, self.wb[a],
-                np.int32(self.t), self.foldb, self.wb[b])
+        dev.launch(self._kernel("fold", a), "fold_check", self.items_f)
         if read and not dev.read(self.foldb, self._fold).any():
             return False
-        dev.run(self.rk, "revert_nodes", self.items_r, self.vf_ptr, self.vf_idx, self.foldb, self.xb[a], self.nb[a],
-                np.int32(self.n), self.xb[b], self.nb[b], self.spring.v, self.stopb, self.dispb, np.int32(off))
+        rk = self._kernel("revert", a)
+        rk.set_arg(11, np.int32(off))
+        dev.launch(rk, "revert_nodes", self.items_r)
         return True
 
     def step(self, it: int, f, ref, host_projection=None) -> None:
@@ -471,12 +504,10 @@ class _DeviceSteps:
 
         a, b = self.cur, 1 - self.cur
         off = it * self.n
-        if host_projection is None and self.mesh:
-            self.dev.run(self.proj, self._proj_name, self.items_p, self.xs, self.hint, *self.mesh_bufs, self.xb[a], self.nb[a],
-                         self.fixed, np.int32(self.n), self.xb[b], self.nb[b], self.dispb, np.int32(off))
-        elif host_projection is None:
-            self.dev.run(self.proj, self._proj_name, self.items_p, self.xs, self.fit, self.xb[a], self.nb[a], self.fixed,
-                         np.int32(self.n), self.xb[b], self.nb[b], self.dispb, np.int32(off))
+        if host_projection is None:
+            pk = self._kernel("proj", a)
+            pk.set_arg(14 if self.mesh else 9, np.int32(off))
+            self.dev.launch(pk, self._proj_name, self.items_p)
         else:
             x_prev, q = self._get(self.xb[a]), self.spring_out()
             xn, nn = host_projection(q)
@@ -762,7 +793,7 @@ def adapt(
         # last refresh at step 25 of 50)
         refresh = it % refresh_every == 0 or it == iterations - FINAL_REFRESH
         if steps is not None:
-            kern.run(steps.xb[steps.cur], steps.nb[steps.cur], steps.xs, c, gamma, m, dt)
+            steps.spring_step(c, gamma, m, dt)
             if on_device and refresh:
                 q = steps.spring_out()
                 fit = surface.fit_rows(surface.nearest(q + centre))

@@ -243,6 +243,22 @@ class Device:
             self._kernels[key] = k
             return k
 
+    def bound(self, source: str, name: str, *args: Any, options: Sequence[str] = ()) -> Any:
+        """A kernel instance of its own with ``args`` set once, for
+        :meth:`launch` in a loop: setting a dozen arguments per launch cost
+        66-84 us here, an enqueue with them set 3 us."""
+        self.kernel(source, name, options)  # built and cached
+        k = cl.Kernel(self._programs[(source, tuple(options))], name)
+        k.set_args(*args)
+        return k
+
+    def launch(self, kernel: Any, name: str, work_items: int) -> None:
+        """Launch a :meth:`bound` kernel over ``work_items`` (a multiple of its local size)."""
+        ls = self.local_size(name)
+        if work_items % ls:
+            raise ValueError(f"{name}: {work_items} work-items is not a multiple of the local size {ls}")
+        cl.enqueue_nd_range_kernel(self.queue, kernel, (work_items,), (ls,))
+
     def local_size(self, name: str) -> int:
         return LOCAL_SIZE[(name, self.kind)]
 

@@ -11,14 +11,14 @@ ANGLE_BINS = np.arange(0.0, 181.0, 5.0)
 def triangle_angles(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
     """Interior angles ``(T, 3)`` in degrees (angle at each corner)."""
     v, f = np.asarray(vertices, np.float64), np.asarray(faces, np.int64)
-    p = v[f]
-    out = np.empty(f.shape)
-    for i in range(3):
-        a = p[:, (i + 1) % 3] - p[:, i]
-        b = p[:, (i + 2) % 3] - p[:, i]
-        cr = np.linalg.norm(np.cross(a, b), axis=1)
-        out[:, i] = np.degrees(np.arctan2(cr, (a * b).sum(axis=1)))
-    return out
+    p = np.take(v, f, axis=0)
+    e0, e1, e2 = p[:, 1] - p[:, 0], p[:, 2] - p[:, 1], p[:, 0] - p[:, 2]
+    # |a x b| is twice the area at every corner: one cross product, not three
+    cr = np.cross(e0, e2)
+    cr = np.sqrt(np.einsum("ij,ij->i", cr, cr))
+    # 0 - x, not -x: a zero-length edge gives +0 (an angle of 0, not 180)
+    dots = 0.0 - np.stack([np.einsum("ij,ij->i", e0, e2), np.einsum("ij,ij->i", e1, e0), np.einsum("ij,ij->i", e2, e1)], axis=1)
+    return np.degrees(np.arctan2(cr[:, None], dots))
 
 
 def triangle_quality(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
