@@ -77,3 +77,42 @@ def test_programs_and_kernels_are_built_once(cl_device):
 def test_bad_device_argument_type():
     with pytest.raises(TypeError, match="device must be"):
         D.get_device(3)
+
+
+def test_bound_kernels_keep_their_own_arguments(cl_device):
+    """Device.bound: an instance per argument set, built once, launched
+    without setting them again; the same result as Device.run."""
+    import numpy as np
+
+    from topoest_cl.surface import graph_edges_reference
+
+    rng = np.random.default_rng(0)
+    n, k = 300, 8
+    p = rng.normal(size=(n, 4)).astype(np.float32)
+    nrm = np.zeros((n, 4), np.float32)
+    nrm[:, 2] = 1.0
+    nb = rng.integers(0, n, (n, k)).astype(np.int32)
+    dist = np.linalg.norm(p[nb, :3] - p[:, None, :3], axis=2).astype(np.float32)
+    sp = np.full(n, 0.6, np.float32)
+    ls = cl_device.local_size("graph_edges")
+    items = -(-n // ls) * ls
+    outs = [cl_device.empty(n * k) for _ in range(2)]
+    args = [cl_device.to_device(a) for a in (p, nrm, nb, dist, sp)]
+    # two instances with different cuts and outputs
+    ka = cl_device.bound("graph_edges", "graph_edges", *args, np.int32(n), np.int32(k), np.float32(0.5), np.float32(3.0), np.float32(0.35), outs[0])
+    kb = cl_device.bound("graph_edges", "graph_edges", *args, np.int32(n), np.int32(k), np.float32(0.05), np.float32(1.2), np.float32(0.35), outs[1])
+    assert ka is not kb
+    for _ in range(2):
+        cl_device.launch(kb, "graph_edges", items)
+        cl_device.launch(ka, "graph_edges", items)
+    got = [cl_device.read(o, np.empty((n, k), np.uint8)).astype(bool) for o in outs]
+    for g, (cut, length) in zip(got, ((0.5, 3.0), (0.05, 1.2))):
+        ref = graph_edges_reference(p[:, :3].astype(np.float64), nrm[:, :3].astype(np.float64), nb, dist.astype(np.float64), sp.astype(np.float64), cut, length)
+        assert (g != ref).mean() < 1e-3
+    assert (got[0] != got[1]).any()
+    # the program is built once: more instances cost no build
+    built = cl_device.build_seconds
+    cl_device.bound("graph_edges", "graph_edges", *args, np.int32(n), np.int32(k), np.float32(0.5), np.float32(3.0), np.float32(0.35), outs[0])
+    assert cl_device.build_seconds == built
+    with pytest.raises(ValueError, match="multiple of the local size"):
+        cl_device.launch(ka, "graph_edges", items + 1)
