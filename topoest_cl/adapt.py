@@ -201,9 +201,8 @@ class SpringKernel:
 
 
 def _face_normals(x: np.ndarray, f: np.ndarray) -> np.ndarray:
-    a, b, c = x[f[:, 0]], x[f[:, 1]], x[f[:, 2]]
-    u, w = b - a, c - a
-    return np.stack([u[:, 1] * w[:, 2] - u[:, 2] * w[:, 1], u[:, 2] * w[:, 0] - u[:, 0] * w[:, 2], u[:, 0] * w[:, 1] - u[:, 1] * w[:, 0]], 1)
+    p = np.take(x, f, axis=0)
+    return np.cross(p[:, 1] - p[:, 0], p[:, 2] - p[:, 0])
 
 
 def _against(fn: np.ndarray, f: np.ndarray, onrm: np.ndarray) -> np.ndarray:
@@ -600,7 +599,8 @@ def _relax_slivers(x, f, onrm, ref, indptr, nbr, on_border, project, target: flo
     vf_ptr = np.r_[0, np.cumsum(np.bincount(corners, minlength=n))]
     deg = np.diff(indptr)
     own = np.repeat(np.arange(n), deg)
-    mean_edge = np.bincount(own, weights=np.linalg.norm(x[nbr] - x[own], axis=1), minlength=n) / np.maximum(deg, 1)
+    de = np.take(x, nbr, axis=0) - np.take(x, own, axis=0)
+    mean_edge = np.bincount(own, weights=np.sqrt(np.einsum("ij,ij->i", de, de)), minlength=n) / np.maximum(deg, 1)
     th = np.linspace(0.0, 2.0 * np.pi, SLIVER_DIRECTIONS, endpoint=False)
     for _ in range(rounds):
         bad = ang < target
