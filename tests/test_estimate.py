@@ -384,6 +384,16 @@ def test_property_torus_and_disk(k, seed):
     assert_cts(estimate(shapes.disk(8000, seed=seed % 3), min(k, 600), seed=seed), genus=0, loops=1)
 
 
+@settings(max_examples=4, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(k=st.integers(40, 1000), seed=st.integers(0, 2**16))
+def test_property_double_torus_and_thin_plate(k, seed, plate):
+    """Genus 2, and the closed 100 x 100 x 1 plate of 200,000 points, where
+    a patch (radius 2.5 at K = 1,000) is always wider than the plate is
+    thick.  (Sampled sparser the plate fails: see the issue notes.)"""
+    assert_cts(estimate(shapes.double_torus(), k, seed=seed, adapt_iterations=0), genus=2, loops=0)
+    assert_cts(estimate(plate, k, seed=seed, adapt_iterations=0), genus=0, loops=0)
+
+
 @pytest.mark.parametrize("k, seed", [(1130, 43326), (1129, 93664), (1173, 78139), (1237, 97745), (1281, 65332), (1161, 93913), (154, 54911)])
 def test_sampling_gaps_of_a_sparse_torus_are_not_openings(k, seed):
     """A torus of 16,000 points at 12-14 points per patch: a probe of a
