@@ -192,12 +192,15 @@ class SpringKernel:
         self.dev.read(self.xo, self._out)
         return self._out[:, :3].astype(np.float64)
 
+    def args(self, x_buf, nrm_buf, out_buf, c: float, gamma: float, m: float, dt: float) -> tuple:
+        """The kernel's arguments for one step on device buffers (float4
+        positions and normals in, positions out)."""
+        return (x_buf, self.v, nrm_buf, self.indptr, self.nbr, self.rest, self.line,
+                np.float32(c), np.float32(gamma), np.float32(1.0 / m), np.float32(dt), np.int32(self.n), out_buf)
+
     def run(self, x_buf, nrm_buf, out_buf, c: float, gamma: float, m: float, dt: float) -> None:
-        """One step on device buffers (float4 positions and normals in, positions out)."""
-        self.dev.run(
-            self.kernel, "spring_step", self.items, x_buf, self.v, nrm_buf, self.indptr, self.nbr, self.rest, self.line,
-            np.float32(c), np.float32(gamma), np.float32(1.0 / m), np.float32(dt), np.int32(self.n), out_buf,
-        )
+        """One step on device buffers."""
+        self.dev.run(self.kernel, "spring_step", self.items, *self.args(x_buf, nrm_buf, out_buf, c, gamma, m, dt))
 
 
 def _face_normals(x: np.ndarray, f: np.ndarray) -> np.ndarray:
@@ -432,18 +435,17 @@ class _DeviceSteps:
         self._fold = np.empty(self.t, np.uint8)
         # kernels with their arguments set once per buffer parity (a = the
         # accepted positions, b = the new ones); only the step's offset
-        # into the displacement log changes
+        # into the displacement log changes, the last argument of those
+        # that take it
         self._bound: dict[tuple[str, int], object] = {}
-        self._spring_consts: tuple | None = None
+        self._spring_params: tuple | None = None
 
     def _kernel(self, which: str, a: int):
         k = self._bound.get((which, a))
         if k is None:
             dev, b = self.dev, 1 - a
             if which == "spring":
-                sp = self.spring
-                k = dev.bound("springs", "spring_step", self.xb[a], sp.v, self.nb[a], sp.indptr, sp.nbr, sp.rest, sp.line,
-                              *self._spring_consts, np.int32(self.n), self.xs)
+                k = dev.bound("springs", "spring_step", *self.spring.args(self.xb[a], self.nb[a], self.xs, *self._spring_params))
             elif which == "proj" and self.mesh:
                 k = dev.bound("project_mesh", "project_mesh_nodes", self.xs, self.hint, *self.mesh_bufs, self.xb[a], self.nb[a],
                               self.fixed, np.int32(self.n), self.xb[b], self.nb[b], self.dispb, np.int32(0))
@@ -461,9 +463,9 @@ class _DeviceSteps:
 
     def spring_step(self, c: float, gamma: float, m: float, dt: float) -> None:
         """The spring step from the accepted positions into ``xs``."""
-        consts = (np.float32(c), np.float32(gamma), np.float32(1.0 / m), np.float32(dt))
-        if self._spring_consts != consts:
-            self._spring_consts = consts
+        params = (c, gamma, m, dt)
+        if self._spring_params != params:
+            self._spring_params = params
             self._bound = {key: k for key, k in self._bound.items() if key[0] != "spring"}
         self.dev.launch(self._kernel("spring", self.cur), "spring_step", self.spring.items)
 
@@ -492,7 +494,7 @@ class _DeviceSteps:
         if read and not dev.read(self.foldb, self._fold).any():
             return False
         rk = self._kernel("revert", a)
-        rk.set_arg(11, np.int32(off))
+        rk.set_arg(rk.num_args - 1, np.int32(off))
         dev.launch(rk, "revert_nodes", self.items_r)
         return True
 
@@ -505,7 +507,7 @@ class _DeviceSteps:
         off = it * self.n
         if host_projection is None:
             pk = self._kernel("proj", a)
-            pk.set_arg(14 if self.mesh else 9, np.int32(off))
+            pk.set_arg(pk.num_args - 1, np.int32(off))
             self.dev.launch(pk, self._proj_name, self.items_p)
         else:
             x_prev, q = self._get(self.xb[a]), self.spring_out()
