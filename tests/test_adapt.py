@@ -302,15 +302,26 @@ def test_sliver_pass_lifts_the_smallest_angles(bunny_points):
     moved = np.linalg.norm(a.vertices - b.vertices, axis=1) > 0
     assert moved.sum() <= 3 * a.slivers_relaxed + 10  # local: only around the slivers (and their fold guards)
     # the same faces, none folded; a face the two runs orient differently is
-    # one the unfolding left against the surface and the sliver pass turned
-    # (1 with the thin-part normal repair of the surface)
+    # one the unfolding left against the surface and the sliver pass turned:
+    # against the true normals at 3 or 4 of its centroid and corners before,
+    # with them after (2 faces with the data's oriented normals: one of them
+    # against at its centroid and two corners, 0.15 at the third)
+    from scipy.spatial import cKDTree
     from topoest_cl.normals import mesh_normals
 
     truth = mesh_normals(*io.read_mesh(data_file("stanford-bunny.obj")))
+    tree = cKDTree(bunny_points)
     against = [faces_against(SimpleNamespace(vertices=x.vertices, faces=r.faces), bunny_points, truth) for x in (a, b)]
     n0 = np.cross(*(b.vertices[r.faces[:, j]] - b.vertices[r.faces[:, 0]] for j in (1, 2)))
     n1 = np.cross(*(a.vertices[r.faces[:, j]] - a.vertices[r.faces[:, 0]] for j in (1, 2)))
-    assert against[0] == 0 and ((n0 * n1).sum(1) <= 0).sum() <= against[1]
+    turned = np.flatnonzero((n0 * n1).sum(1) <= 0)
+    assert against[0] == 0 and turned.size <= 3
+
+    def probes_against(x, n):
+        t = r.faces[turned]
+        return sum((n[turned] * truth[tree.query(q)[1]]).sum(axis=1) < 0 for q in [x[t].mean(axis=1)] + [x[t[:, j]] for j in range(3)])
+
+    assert (probes_against(b.vertices, n0) >= 3).all() and (probes_against(a.vertices, n1) <= 1).all()
 
 
 def test_kernel_and_reference_runs_agree(fan_mesh):
@@ -431,7 +442,8 @@ def test_bunny_k800_quality_improves_and_error_stays(bunny_points, seed):
 @pytest.mark.parametrize(
     "name,k,seed",
     [("rocker-arm.obj", 200, 0), ("rocker-arm.obj", 800, 0), ("rocker-arm.obj", 1000, 0), ("rocker-arm.obj", 1000, 1),
-     ("fandisk.obj", 400, 0), ("fandisk.obj", 400, 2), ("stanford-bunny.obj", 800, 0)],
+     ("fandisk.obj", 400, 0), ("fandisk.obj", 400, 2), ("stanford-bunny.obj", 800, 0),
+     ("stanford-bunny.obj", 100, 0), ("stanford-bunny.obj", 100, 3), ("stanford-bunny.obj", 200, 4)],
 )
 @pytest.mark.parametrize("mode", ["points", "mesh"])
 def test_no_face_points_against_the_surface(name, k, seed, mode):
@@ -443,7 +455,11 @@ def test_no_face_points_against_the_surface(name, k, seed, mode):
     take ears that do not fold first, and a face the unfolding cannot turn
     is turned by the sliver pass (the rocker arm mesh at K = 1000, seed 1,
     and the fandisk points at K = 400, seed 2, had one each).  Measured at
-    seeds 0-2 on all these inputs: none."""
+    seeds 0-2 on all these inputs: none.  On the bunny's ears at K = 100
+    and 200, where patches wrap an ear thinner than they are, 3 to 27
+    faces stayed turned over (points and mesh, seeds 0-4) until the
+    patches round them were refined after the adaptation (at K = 100 and
+    200, seeds 0-4, and 400, 800: none left)."""
     from topoest_cl.normals import mesh_normals
     from topoest_cl.surface import MeshSurface
 

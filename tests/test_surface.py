@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
 
 import shapes
 from conftest import data_file
@@ -215,3 +216,52 @@ def test_fit_kernel_matches_the_numpy_reference(cl_device):
     loose = _fits_both_ways(s, q)
     for (x0, _), (x1, _) in zip(base, loose):
         assert np.linalg.norm(x1 - x0, axis=1).max() > 1e-3
+
+
+@pytest.mark.parametrize("name", ["stanford-bunny.obj", "rocker-arm.obj", "fandisk.obj"])
+def test_oriented_normals_agree_with_the_input_mesh(name):
+    """The PCA normals oriented along the graph: within each region every
+    point whose normal is within 60 degrees of the input mesh's normal
+    there (up to sign) is turned the same way as it, up to one sign for the
+    region; one region holds nearly all the points (measured: all of them
+    on the bunny and the rocker arm, 6,475 of 6,475 on the fandisk)."""
+    from topoest_cl.normals import mesh_normals
+
+    v, f = io.read_mesh(data_file(name))
+    on, region = PointSurface(v, point_normals(v)).oriented_normals()
+    assert np.allclose(np.linalg.norm(on, axis=1), 1.0)
+    d = (on * mesh_normals(v, f)).sum(axis=1)
+    sure = np.abs(d) > 0.5
+    pos = np.bincount(region, weights=sure & (d > 0))
+    neg = np.bincount(region, weights=sure & (d < 0))
+    assert np.minimum(pos, neg).sum() == 0
+    assert np.bincount(region).max() >= 0.99 * len(v)
+
+
+def test_orientation_follows_the_graph_and_stops_at_a_crease():
+    """Random signs on exact normals: a sphere comes out with one sign
+    throughout; two planes at right angles, their normals given exactly,
+    are two regions, each with one sign."""
+    from scipy.spatial import cKDTree
+
+    from topoest_cl.normals import orient_normals
+
+    rng = np.random.default_rng(3)
+    p = shapes.sphere()
+    n = p / np.linalg.norm(p, axis=1, keepdims=True)
+    flips = np.where(rng.random(len(p)) < 0.5, -1.0, 1.0)
+    nb = cKDTree(p).query(p, 9)[1][:, 1:]
+    edges = np.stack([np.repeat(np.arange(len(p)), 8), nb.reshape(-1)], 1)
+    sign, region = orient_normals(n * flips[:, None], edges)
+    s = sign * flips
+    assert np.unique(region).size == 1 and np.abs(s.sum()) == len(p)
+    u, w = rng.uniform(0, 1, (2, 2000))
+    q = np.concatenate([np.c_[u[:1000], w[:1000], 0 * u[:1000]], np.c_[u[1000:], 0 * u[1000:], -w[1000:]]])
+    m = np.concatenate([np.tile([0.0, 0.0, 1.0], (1000, 1)), np.tile([0.0, 1.0, 0.0], (1000, 1))])
+    flips = np.where(rng.random(len(q)) < 0.5, -1.0, 1.0)
+    nb = cKDTree(q).query(q, 9)[1][:, 1:]
+    edges = np.stack([np.repeat(np.arange(len(q)), 8), nb.reshape(-1)], 1)
+    sign, region = orient_normals(m * flips[:, None], edges)
+    s = sign * flips
+    assert np.unique(region).size == 2 and np.unique(region[:1000]).size == 1 and np.unique(region[1000:]).size == 1
+    assert np.abs(s[:1000].sum()) == 1000 and np.abs(s[1000:].sum()) == 1000

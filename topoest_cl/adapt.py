@@ -66,6 +66,10 @@ class AdaptResult:
     reverted: int = 0
     unfolded: int = 0
     slivers_relaxed: int = 0
+    #: ``(T,) bool``: faces left against the mean surface normal of their
+    #: nodes (the fold guards' test), the normals oriented by the data where
+    #: it tells (:func:`_data_side`)
+    against: np.ndarray | None = None
 
 
 def rest_lengths(vertices: np.ndarray, faces: np.ndarray, edges=None) -> tuple[np.ndarray, np.ndarray]:
@@ -217,6 +221,38 @@ def _against(fn: np.ndarray, f: np.ndarray, onrm: np.ndarray) -> np.ndarray:
 def _folded(x: np.ndarray, f: np.ndarray, onrm: np.ndarray) -> np.ndarray:
     """:func:`_against` for positions ``x (V, 3)``."""
     return _against(_face_normals(x, f), f, onrm)
+
+
+#: A region of the data's oriented normals gives its nodes their side where
+#: its nodes' mesh normals agree with it, weighted, by at least this margin
+#: (a wrong join of two regions, a sparse thin plate's top and bottom, splits
+#: its vote; measured on the four data files at K = 100-1,000 and on the
+#: synthetic shapes: 0.94 to 1.0) ...
+REGION_VOTE = 0.5
+#: ... and where the node's fitted normal is within about 60 degrees of
+#: the sample's (on a thin plate's rim the two can stand at right angles)
+NODE_AGREE = 0.5
+
+
+def _data_side(surface, hint: np.ndarray, nrm: np.ndarray, vn: np.ndarray, side: np.ndarray) -> np.ndarray:
+    """Each node's side ``(V, 1)`` (+-1 on its surface normal ``nrm``) from
+    the data's oriented normals at its nearest sample ``hint (V,)``: a
+    region's sign as a whole by the vote of its nodes' mesh normals ``vn
+    (V, 3)`` summed over two rings, so that a fold of the mesh, however
+    wide, does not turn it (the mesh's own side follows a fold wider than
+    two rings: on the bunny's ears at K = 100-400, faces turned over
+    against the true normals went unseen).  Nodes of a region without a
+    clear vote (:data:`REGION_VOTE`), or whose normal stands across the
+    sample's (:data:`NODE_AGREE`), keep ``side``."""
+    on, region = surface.oriented_normals()
+    o, rg = np.take(on, hint, axis=0), np.take(region, hint)
+    agree = np.einsum("ij,ij->i", vn, o) / np.maximum(np.linalg.norm(vn, axis=1), 1e-300)
+    vote = np.bincount(rg, weights=agree, minlength=int(region.max()) + 1)
+    weight = np.bincount(rg, weights=np.abs(agree), minlength=vote.size)
+    sure = np.abs(vote) >= REGION_VOTE * np.maximum(weight, 1e-300)
+    dot = np.einsum("ij,ij->i", nrm, o)
+    data = np.where(dot * np.sign(vote)[rg] < 0, -1.0, 1.0)[:, None]
+    return np.where((sure[rg] & (np.abs(dot) > NODE_AGREE))[:, None], data, side)
 
 
 def _tangent_step(x: np.ndarray, onrm: np.ndarray, ids: np.ndarray, indptr: np.ndarray, nbr: np.ndarray) -> np.ndarray:
@@ -725,6 +761,7 @@ def adapt(
         return p - centre, n
 
     _, nrm = project(x, True)
+    flip_at_end = None
     # surface normals turned to the mesh's side (point normals are unoriented)
     vn = np.zeros_like(x)
     fn0 = _face_normals(x, f)
@@ -744,6 +781,12 @@ def adapt(
                 acc[:, d] += np.bincount(own, weights=vn[nbr, d], minlength=len(x))
             vn = acc
         side = np.where((vn * nrm).sum(axis=1) < 0, -1.0, 1.0)[:, None]
+        if hasattr(surface, "oriented_normals") and hint is not None:
+            # the data's own orientation tells which faces are left folded
+            # at the end; the steps keep the mesh's side (with the data's a
+            # 100 x 100 x 1 plate's rim came out with 4 faces turned over,
+            # 0 with the mesh's)
+            flip_at_end = (_data_side(surface, hint, nrm, vn, side) != side)[:, 0]
     onrm = nrm * side
     def project_once(q):
         p, n, _ = surface.project_with_normals(q + centre)
@@ -852,8 +895,13 @@ def adapt(
         timings["slivers"] = time.perf_counter() - t0
     else:
         slivers = 0
+    if steps is not None and not (iterations and sliver_deg > 0):
+        nrm = steps.normals()
+    if flip_at_end is not None:
+        nrm = np.where(flip_at_end[:, None], -nrm, nrm)
+    against = _folded(x, f, nrm)
     out = x + centre
     out[fixed] = x0[fixed]  # exactly, not up to the centring round-off
     return AdaptResult(
-        vertices=out, max_displacement=disp, timings=timings, reverted=reverted, unfolded=unfolded, slivers_relaxed=slivers
+        vertices=out, max_displacement=disp, timings=timings, reverted=reverted, unfolded=unfolded, slivers_relaxed=slivers, against=against
     )

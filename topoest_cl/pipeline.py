@@ -312,6 +312,92 @@ REFINE_ROUNDS = 3
 
 
 def _mesh_refined(prep: _Prepared, part, k: int, **kw) -> TopologyResult:
+    """:func:`_topology_rounds`, then the adaptation; where faces are left
+    against the surface (a thin part, an ear at K = 100, wrapped by
+    patches larger than it), the patches round them and their neighbours
+    are split in two, and the topology and the adaptation run again, at
+    most :data:`FOLD_ROUNDS` times, keeping the result with the fewest
+    such faces (the first of them) among those of the first result's
+    genus, boundary loops and components.  ``stats["faces_against"]``
+    counts those left, ``stats["fold_rounds"]`` the rounds run."""
+    from .adapt import adapt
+    from .partition import refine
+
+    kw0 = {"device": kw["device"], "seed": kw["seed"]}
+    t_all = time.perf_counter()
+    res, coarse, part, labels, refined = _topology_rounds(prep, part, k, **kw0)
+    iters = int(kw["adapt_iterations"])
+    if not iters:
+        res.stats["patches_refined"] = refined
+        res.stats["coarse_patches_left"] = int(coarse.size)
+        if refined:
+            res.timings["refine"] = time.perf_counter() - t_all
+        res.timings["total"] = sum(v for key, v in res.timings.items() if key != "total")
+        return res
+    m, gamma, c, dt = kw["params"]
+    best = None
+    fold_rounds = 0
+    fold_failed = False
+    for attempt in range(FOLD_ROUNDS + 1):
+        t0 = time.perf_counter()
+        ad = adapt(res.initial_vertices, res.faces, prep.surface, iterations=iters, m=m, gamma=gamma, c=c, dt=dt, device=kw["device"])
+        t_adapt = time.perf_counter() - t0
+        n_against = int(ad.against.sum())
+        shape = tuple(res.stats[key] for key in ("genus", "boundary_loops", "components"))
+        # a round is kept only with the first round's topology: refining
+        # round a fold is not to change the genus or the openings
+        if best is None or (n_against < best[0] and shape == best[-1]):
+            best = (n_against, res, ad, t_adapt, coarse, refined, shape if best is None else best[-1])
+        if n_against == 0 or attempt == FOLD_ROUNDS:
+            break
+        kk = int(res.stats["patches"])
+        bad = np.zeros(kk, bool)
+        fc = res.faces[ad.against]
+        bad[fc[fc < kk]] = True
+        sub = labels.copy()
+        sub[sub < 0] = kk  # (never split for being unlabelled)
+        fold_patches = _coarse_patches(part.labels, sub, np.r_[~bad, True], prep.surface.edges)
+        if fold_patches.size == 0:
+            break
+        try:
+            part = refine(prep.surface.points, part, fold_patches, seed=kw["seed"], device=kw["device"])
+            res, coarse, part, labels, more = _topology_rounds(prep, part, k, first=False, **kw0)
+        except RuntimeError:
+            # no polyhedral model from the finer patches (a 100 x 100 x 1
+            # plate's rim at K = 100-800, where faces near the rim run
+            # through the plate): the best mesh so far stands
+            fold_failed = True
+            break
+        refined += int(fold_patches.size) + more
+        fold_rounds += 1
+    n_against, res, ad, t_adapt, coarse, refined, _ = best
+    res.stats["patches_refined"] = refined
+    res.stats["coarse_patches_left"] = int(coarse.size)
+    res.stats["fold_rounds"] = fold_rounds
+    res.stats["fold_round_failed"] = int(fold_failed)
+    if refined:
+        # the rounds in full; the stage timings are the kept round's
+        res.timings["refine"] = time.perf_counter() - t_all - t_adapt
+    res.timings["adapt"] = t_adapt
+    topo = analyse(ad.vertices, res.faces)
+    if not topo.is_cts:
+        raise RuntimeError(f"internal error: the adapted mesh is not a CTS ({', '.join(topo.problems())})")
+    res.vertices = ad.vertices
+    res.max_displacement = ad.max_displacement
+    res.stats["adapt_reverted_nodes"] = ad.reverted
+    res.stats["adapt_unfolded_faces"] = ad.unfolded
+    res.stats["adapt_sliver_nodes"] = ad.slivers_relaxed
+    res.stats["faces_against"] = n_against
+    res.angle_histograms["after"] = angle_histogram(ad.vertices, res.faces)
+    res.timings["total"] = sum(v for key, v in res.timings.items() if key != "total")
+    return res
+
+
+#: Rounds of local refinement where faces are left against the surface after adaptation.
+FOLD_ROUNDS = 5
+
+
+def _topology_rounds(prep: _Prepared, part, k: int, *, device, seed: int, first: bool = True):
     """:func:`_mesh`, then, while some patches got no junction (a thin part
     narrower than a patch: the dual cannot represent it and its points would
     be far from the mesh), split those patches and their neighbours in two,
@@ -319,51 +405,29 @@ def _mesh_refined(prep: _Prepared, part, k: int, **kw) -> TopologyResult:
     the first result with no such patch (else the last one).  On an input
     mesh, whose genus is known, a round of another genus is not kept while
     one of the input's genus exists (bunny mesh, K = 101: the third round
-    made a handle where the first had the bunny's genus 0)."""
-    from .adapt import adapt
+    made a handle where the first had the bunny's genus 0).  Returns the
+    result, its coarse patches, its partition, its points' patches and the
+    number of patches split."""
     from .partition import refine
 
-    # adaptation runs once, on the final mesh
-    kw0 = {"device": kw["device"], "seed": kw["seed"]}
-    res, coarse = _mesh(prep, part, k, **kw0)
-    rounds = [(res, coarse)]
+    kw0 = {"device": device, "seed": seed}
+    res, coarse, labels = _mesh(prep, part, k, refine_openings=first, **kw0)
+    rounds = [(res, coarse, part, labels)]
     refined = 0
-    t_refine = time.perf_counter()
     for _ in range(REFINE_ROUNDS):
         if coarse.size == 0:
             break
-        part = refine(prep.surface.points, part, coarse, seed=kw["seed"], device=kw["device"])
+        part = refine(prep.surface.points, part, coarse, seed=seed, device=device)
         refined += int(coarse.size)
-        res, coarse = _mesh(prep, part, k, refine_openings=False, **kw0)
-        rounds.append((res, coarse))
+        res, coarse, labels = _mesh(prep, part, k, refine_openings=False, **kw0)
+        rounds.append((res, coarse, part, labels))
     genus = _input_genus(prep.surface) if len(rounds) > 1 else None
     if genus is not None and res.stats["genus"] != genus:
         right = [(i, rc) for i, rc in enumerate(rounds) if rc[0].stats["genus"] == genus]
         if right:
             # the fewest patches left without a junction; of those the most refined
-            res, coarse = min(right, key=lambda irc: (irc[1][1].size, -irc[0]))[1]
-    t_refine = time.perf_counter() - t_refine
-    res.stats["patches_refined"] = refined
-    res.stats["coarse_patches_left"] = int(coarse.size)
-    if refined:
-        res.timings["refine"] = t_refine  # the rounds in full; the stage timings are the last round's
-    iters = int(kw["adapt_iterations"])
-    if iters:
-        m, gamma, c, dt = kw["params"]
-        t0 = time.perf_counter()
-        ad = adapt(res.initial_vertices, res.faces, prep.surface, iterations=iters, m=m, gamma=gamma, c=c, dt=dt, device=kw["device"])
-        res.timings["adapt"] = time.perf_counter() - t0
-        topo = analyse(ad.vertices, res.faces)
-        if not topo.is_cts:
-            raise RuntimeError(f"internal error: the adapted mesh is not a CTS ({', '.join(topo.problems())})")
-        res.vertices = ad.vertices
-        res.max_displacement = ad.max_displacement
-        res.stats["adapt_reverted_nodes"] = ad.reverted
-        res.stats["adapt_unfolded_faces"] = ad.unfolded
-        res.stats["adapt_sliver_nodes"] = ad.slivers_relaxed
-        res.angle_histograms["after"] = angle_histogram(ad.vertices, res.faces)
-    res.timings["total"] = sum(v for key, v in res.timings.items() if key != "total")
-    return res
+            res, coarse, part, labels = min(right, key=lambda irc: (irc[1][1].size, -irc[0]))[1]
+    return res, coarse, part, labels, refined
 
 
 def _input_genus(surface: Surface) -> int | None:
@@ -459,10 +523,11 @@ def _mesh(
     device,
     seed: int,
     refine_openings: bool = True,
-) -> tuple[TopologyResult, np.ndarray]:
+) -> tuple[TopologyResult, np.ndarray, np.ndarray]:
     """Stages after the partition: subclusters, PAT, dual, fan mesh (adaptation
     is :func:`_mesh_refined`'s, once on the final mesh); also the partition
-    patches :func:`_coarse_patches` finds too coarse."""
+    patches :func:`_coarse_patches` finds too coarse, and the surface
+    points' patches ``(n,)`` (-1: none)."""
     timings = dict(prep.timings)
     surface = prep.surface
     sp = surface.points
@@ -589,7 +654,7 @@ def _mesh(
         device=part.device,
         input_points=prep.pts_in,
         input_faces=prep.faces_in,
-    ), coarse
+    ), coarse, labels
 
 
 def _unique_rows(points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

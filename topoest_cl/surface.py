@@ -48,6 +48,17 @@ class Surface:
     def restrict(self, keep: np.ndarray) -> "Surface":
         raise NotImplementedError
 
+    def oriented_normals(self) -> tuple[np.ndarray, np.ndarray]:
+        """The normals oriented along the graph (:func:`normals.orient_normals`,
+        found once): ``(n, 3)`` and each point's region ``(n,)``, within which
+        the orientation is consistent."""
+        if getattr(self, "_oriented", None) is None:
+            from .normals import orient_normals
+
+            sign, region = orient_normals(self.normals, self.edges)
+            self._oriented = (self.normals * sign[:, None], region)
+        return self._oriented
+
     def border(self, idx: np.ndarray) -> np.ndarray:
         """``(m,) bool``: is each point ``idx (m,)`` on a border of the data?"""
         raise NotImplementedError
