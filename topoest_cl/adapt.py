@@ -66,9 +66,9 @@ class AdaptResult:
     reverted: int = 0
     unfolded: int = 0
     slivers_relaxed: int = 0
-    #: ``(T,) bool``: faces left against the mean surface normal of their
-    #: nodes (the fold guards' test), the normals oriented by the data where
-    #: it tells (:func:`_data_side`)
+    #: ``(T,) bool``: faces left turned over, against the surface normal at
+    #: each of their nodes, the normals oriented by the data where it tells
+    #: (:func:`_data_side`)
     against: np.ndarray | None = None
 
 
@@ -253,6 +253,23 @@ def _data_side(surface, hint: np.ndarray, nrm: np.ndarray, vn: np.ndarray, side:
     dot = np.einsum("ij,ij->i", nrm, o)
     data = np.where(dot * np.sign(vote)[rg] < 0, -1.0, 1.0)[:, None]
     return np.where((sure[rg] & (np.abs(dot) > NODE_AGREE))[:, None], data, side)
+
+
+def _ring_normals(fn: np.ndarray, f: np.ndarray, indptr: np.ndarray, nbr: np.ndarray, rings: int = 2) -> np.ndarray:
+    """Per node ``(V, 3)``: the sum of the face normals ``fn (T, 3)`` around
+    it, then summed over ``rings`` rings of neighbours (CSR ``indptr``, ``nbr``)."""
+    n = len(indptr) - 1
+    vn = np.zeros((n, 3))
+    for j in range(3):
+        for d in range(3):
+            vn[:, d] += np.bincount(f[:, j], weights=fn[:, d], minlength=n)
+    own = np.repeat(np.arange(n), np.diff(indptr))
+    for _ in range(rings):
+        acc = vn.copy()
+        for d in range(3):
+            acc[:, d] += np.bincount(own, weights=vn[nbr, d], minlength=n)
+        vn = acc
+    return vn
 
 
 def _tangent_step(x: np.ndarray, onrm: np.ndarray, ids: np.ndarray, indptr: np.ndarray, nbr: np.ndarray) -> np.ndarray:
@@ -761,32 +778,21 @@ def adapt(
         return p - centre, n
 
     _, nrm = project(x, True)
-    flip_at_end = None
     # surface normals turned to the mesh's side (point normals are unoriented)
-    vn = np.zeros_like(x)
     fn0 = _face_normals(x, f)
-    for j in range(3):
-        np.add.at(vn, f[:, j], fn0)
-    if getattr(surface, "is_mesh", False):
+    vn = _ring_normals(fn0, f, indptr, nbr)
+    is_mesh = getattr(surface, "is_mesh", False)
+    if is_mesh:
         # an input mesh's normals are oriented: one sign for the whole mesh
         # (per node it would follow a fold instead of exposing it)
         side = np.full((len(x), 1), -1.0 if (vn * nrm).sum() < 0 else 1.0)
     else:
         # per node, from the mesh normal summed over two rings: a fold of a
-        # few faces does not turn it
-        own = np.repeat(np.arange(len(x)), np.diff(indptr))
-        for _ in range(2):
-            acc = vn.copy()
-            for d in range(3):
-                acc[:, d] += np.bincount(own, weights=vn[nbr, d], minlength=len(x))
-            vn = acc
+        # few faces does not turn it (the data's own orientation, which a
+        # wider fold does not turn either, only tells at the end which faces
+        # are left turned over: with it here a 100 x 100 x 1 plate's rim came
+        # out with 4 faces turned over, 0 with the mesh's)
         side = np.where((vn * nrm).sum(axis=1) < 0, -1.0, 1.0)[:, None]
-        if hasattr(surface, "oriented_normals") and hint is not None:
-            # the data's own orientation tells which faces are left folded
-            # at the end; the steps keep the mesh's side (with the data's a
-            # 100 x 100 x 1 plate's rim came out with 4 faces turned over,
-            # 0 with the mesh's)
-            flip_at_end = (_data_side(surface, hint, nrm, vn, side) != side)[:, 0]
     onrm = nrm * side
     def project_once(q):
         p, n, _ = surface.project_with_normals(q + centre)
@@ -897,9 +903,17 @@ def adapt(
         slivers = 0
     if steps is not None and not (iterations and sliver_deg > 0):
         nrm = steps.normals()
-    if flip_at_end is not None:
-        nrm = np.where(flip_at_end[:, None], -nrm, nrm)
-    against = _folded(x, f, nrm)
+    if not is_mesh and hasattr(surface, "oriented_normals"):
+        # each node's side again, from the data at its last place
+        vn = _ring_normals(_face_normals(x, f), f, indptr, nbr)
+        nrm = nrm * _data_side(surface, surface.nearest(x + centre), nrm, vn, np.ones((len(x), 1)))
+    # turned over against each of its nodes' normals: a face that spans two
+    # sides of a thin part (a 100 x 100 x 1 plate's rim, which patches wrap
+    # at any K here) agrees with one of them, and finer patches do not undo it
+    fn = _face_normals(x, f)
+    against = np.ones(len(f), bool)
+    for j in range(3):
+        against &= np.einsum("ij,ij->i", np.take(nrm, f[:, j], axis=0), fn) <= 0
     out = x + centre
     out[fixed] = x0[fixed]  # exactly, not up to the centring round-off
     return AdaptResult(

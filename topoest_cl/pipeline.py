@@ -316,9 +316,10 @@ def _mesh_refined(prep: _Prepared, part, k: int, **kw) -> TopologyResult:
     against the surface (a thin part, an ear at K = 100, wrapped by
     patches larger than it), the patches round them and their neighbours
     are split in two, and the topology and the adaptation run again, at
-    most :data:`FOLD_ROUNDS` times, keeping the result with the fewest
-    such faces (the first of them) among those of the first result's
-    genus, boundary loops and components.  ``stats["faces_against"]``
+    most :data:`FOLD_ROUNDS` times (until none is left).  Of the results
+    with the first one's genus, boundary loops and components the one with
+    the fewest faces against is returned where it has at most
+    :data:`FOLD_GAIN` of the first one's, else the first.  ``stats["faces_against"]``
     counts those left, ``stats["fold_rounds"]`` the rounds run."""
     from .adapt import adapt
     from .partition import refine
@@ -335,7 +336,7 @@ def _mesh_refined(prep: _Prepared, part, k: int, **kw) -> TopologyResult:
         res.timings["total"] = sum(v for key, v in res.timings.items() if key != "total")
         return res
     m, gamma, c, dt = kw["params"]
-    best = None
+    best = first = None
     fold_rounds = 0
     fold_failed = False
     for attempt in range(FOLD_ROUNDS + 1):
@@ -344,10 +345,12 @@ def _mesh_refined(prep: _Prepared, part, k: int, **kw) -> TopologyResult:
         t_adapt = time.perf_counter() - t0
         n_against = int(ad.against.sum())
         shape = tuple(res.stats[key] for key in ("genus", "boundary_loops", "components"))
-        # a round is kept only with the first round's topology: refining
-        # round a fold is not to change the genus or the openings
+        # a round is kept only with the first round's topology (refining
+        # round a fold is not to change the genus or the openings)
         if best is None or (n_against < best[0] and shape == best[-1]):
             best = (n_against, res, ad, t_adapt, coarse, refined, shape if best is None else best[-1])
+        if first is None:
+            first = best
         if n_against == 0 or attempt == FOLD_ROUNDS:
             break
         kk = int(res.stats["patches"])
@@ -370,6 +373,13 @@ def _mesh_refined(prep: _Prepared, part, k: int, **kw) -> TopologyResult:
             break
         refined += int(fold_patches.size) + more
         fold_rounds += 1
+    if best[0] > FOLD_GAIN * first[0]:
+        # the rounds did not resolve the folds: the first mesh stands (a
+        # 100 x 100 x 1 plate's rim, which patches wrap at any K here: K =
+        # 1500, seed 1, went 115 -> 149 -> 132 -> 108 faces against by its
+        # own normals, and 1 -> 9 -> 14 -> 19 by the box's; the bunny's
+        # ears at K = 50-800 came down to 0 in 1-5 rounds, up and down)
+        best = first
     n_against, res, ad, t_adapt, coarse, refined, _ = best
     res.stats["patches_refined"] = refined
     res.stats["coarse_patches_left"] = int(coarse.size)
@@ -395,6 +405,9 @@ def _mesh_refined(prep: _Prepared, part, k: int, **kw) -> TopologyResult:
 
 #: Rounds of local refinement where faces are left against the surface after adaptation.
 FOLD_ROUNDS = 5
+#: The fold rounds' best result is kept where it leaves at most this share
+#: of the first result's faces against.
+FOLD_GAIN = 0.25
 
 
 def _topology_rounds(prep: _Prepared, part, k: int, *, device, seed: int, first: bool = True):
