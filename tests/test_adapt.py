@@ -480,6 +480,25 @@ def test_no_face_points_against_the_surface(name, k, seed, mode):
     assert (d[0] < 0).mean() < (0.025 if k <= 200 and name == "stanford-bunny.obj" else 0.01)
 
 
+def test_fold_rounds_refine_the_patches_round_the_ears(bunny_points, monkeypatch):
+    """Bunny points, K = 100: without the fold rounds faces stay turned
+    over on the ears (against the true normals at centroid and corners),
+    and the adaptation's own count sees them; with them the patches there
+    are refined until none is left, at the first mesh's genus."""
+    from topoest_cl import pipeline
+    from topoest_cl.normals import mesh_normals
+
+    truth = mesh_normals(*io.read_mesh(data_file("stanford-bunny.obj")))
+    r = estimate(bunny_points, 100, seed=0)
+    assert r.stats["fold_rounds"] >= 1 and r.stats["faces_against"] == 0
+    assert faces_against(r, bunny_points, truth) == 0 and r.stats["genus"] == 0
+    monkeypatch.setattr(pipeline, "FOLD_ROUNDS", 0)
+    r0 = estimate(bunny_points, 100, seed=0)
+    assert r0.stats["fold_rounds"] == 0 and r0.stats["faces_against"] > 0
+    assert faces_against(r0, bunny_points, truth) > 0
+    assert r.stats["patches"] > r0.stats["patches"]
+
+
 def test_mesh_input_adapts_on_the_input_mesh():
     import open3d as o3d
 

@@ -148,8 +148,9 @@ def test_thin_plate_faces_follow_the_box(plate, k, most):
     at K = 100, 200 and 800 (seed 0); 1 and 29 at K = 100 and 800 before
     the rim's fits were kept from running off, 1 at K = 800 before they
     were kept to one face of the plate.  Near the corners, where patches
-    wrap the rim round two sides, up to 5 remain at other K and seeds
-    (K = 100 to 1500, seeds 0-2: 28 faces in all, 74 before)."""
+    wrap the rim round two sides, 3 remain at other K and seeds (K = 100
+    to 1500, seeds 0-2: 3 faces in all, at K = 400, seed 2; 28 before the
+    fold rounds, 74 before that)."""
     from test_adapt import faces_against
 
     d = np.stack([0.5 - plate[:, 2], plate[:, 2] + 0.5, plate[:, 0] + 50, 50 - plate[:, 0], plate[:, 1] + 50, 50 - plate[:, 1]], 1)
