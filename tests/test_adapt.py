@@ -442,7 +442,7 @@ def test_bunny_k800_quality_improves_and_error_stays(bunny_points, seed):
 @pytest.mark.parametrize(
     "name,k,seed",
     [("rocker-arm.obj", 200, 0), ("rocker-arm.obj", 800, 0), ("rocker-arm.obj", 1000, 0), ("rocker-arm.obj", 1000, 1),
-     ("fandisk.obj", 400, 0), ("fandisk.obj", 400, 2), ("stanford-bunny.obj", 800, 0),
+     ("fandisk.obj", 400, 0), ("fandisk.obj", 400, 2), ("fandisk.obj", 400, 3), ("stanford-bunny.obj", 800, 0),
      ("stanford-bunny.obj", 100, 0), ("stanford-bunny.obj", 100, 3), ("stanford-bunny.obj", 200, 4)],
 )
 @pytest.mark.parametrize("mode", ["points", "mesh"])

@@ -67,8 +67,8 @@ class AdaptResult:
     unfolded: int = 0
     slivers_relaxed: int = 0
     #: ``(T,) bool``: faces left turned over, against the surface normal at
-    #: each of their nodes, the normals oriented by the data where it tells
-    #: (:func:`_data_side`)
+    #: their nodes (see the end of :func:`adapt`), the normals oriented by
+    #: the data where it tells (:func:`_data_side`)
     against: np.ndarray | None = None
 
 
@@ -907,13 +907,17 @@ def adapt(
         # each node's side again, from the data at its last place
         vn = _ring_normals(_face_normals(x, f), f, indptr, nbr)
         nrm = nrm * _data_side(surface, surface.nearest(x + centre), nrm, vn, np.ones((len(x), 1)))
-    # turned over against each of its nodes' normals: a face that spans two
-    # sides of a thin part (a 100 x 100 x 1 plate's rim, which patches wrap
-    # at any K here) agrees with one of them, and finer patches do not undo it
+    # turned over: against the normal at each of its nodes, or at two and
+    # their mean where no two of them stand over 120 degrees apart (at a
+    # crease one node's normal can stand across: the fandisk points, K =
+    # 400, seed 3).  A face across both sides of a thin part (a 100 x 100 x 1
+    # plate's rim, which patches wrap at any K here) agrees with one side,
+    # and finer patches do not undo it
     fn = _face_normals(x, f)
-    against = np.ones(len(f), bool)
-    for j in range(3):
-        against &= np.einsum("ij,ij->i", np.take(nrm, f[:, j], axis=0), fn) <= 0
+    nf = np.take(nrm, f, axis=0)
+    dots = np.einsum("ijk,ik->ij", nf, fn)
+    apart = np.minimum.reduce([np.einsum("ij,ij->i", nf[:, a], nf[:, b]) for a, b in ((0, 1), (1, 2), (0, 2))])
+    against = (dots <= 0).all(axis=1) | (((dots <= 0).sum(axis=1) >= 2) & (dots.sum(axis=1) <= 0) & (apart > -0.5))
     out = x + centre
     out[fixed] = x0[fixed]  # exactly, not up to the centring round-off
     return AdaptResult(
