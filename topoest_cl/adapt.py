@@ -40,6 +40,10 @@ against its nodes' surface normals, is undone for that triangle's nodes.
 After the last step a sliver pass (:func:`_relax_slivers`, ``sliver_deg``;
 0 turns it off) moves the nodes of triangles with an angle under 20 degrees
 within their tangent plane where that widens the smallest angle around them.
+The faces left turned over at the end are reported (``AdaptResult.against``),
+judged on a point cloud by the data's normals oriented along its graph
+(:func:`normals.orient_normals`), which a wide fold of the mesh does not
+turn; the pipeline refines the patches round them (``pipeline.FOLD_ROUNDS``).
 """
 
 from __future__ import annotations
