@@ -329,13 +329,10 @@ def _mesh_refined(prep: _Prepared, part, k: int, **kw) -> TopologyResult:
     res, coarse, part, labels, refined = _topology_rounds(prep, part, k, **kw0)
     iters = int(kw["adapt_iterations"])
     if not iters:
-        res.stats["patches_refined"] = refined
-        res.stats["coarse_patches_left"] = int(coarse.size)
-        if refined:
-            res.timings["refine"] = time.perf_counter() - t_all
-        res.timings["total"] = sum(v for key, v in res.timings.items() if key != "total")
-        return res
+        return _finish(res, coarse, refined, time.perf_counter() - t_all if refined else None)
     m, gamma, c, dt = kw["params"]
+    # refining round a fold is not to change the genus or the openings
+    shape0 = _shape(res)
     best = first = None
     fold_rounds = 0
     fold_failed = False
@@ -344,11 +341,8 @@ def _mesh_refined(prep: _Prepared, part, k: int, **kw) -> TopologyResult:
         ad = adapt(res.initial_vertices, res.faces, prep.surface, iterations=iters, m=m, gamma=gamma, c=c, dt=dt, device=kw["device"])
         t_adapt = time.perf_counter() - t0
         n_against = int(ad.against.sum())
-        shape = tuple(res.stats[key] for key in ("genus", "boundary_loops", "components"))
-        # a round is kept only with the first round's topology (refining
-        # round a fold is not to change the genus or the openings)
-        if best is None or (n_against < best[0] and shape == best[-1]):
-            best = (n_against, res, ad, t_adapt, coarse, refined, shape if best is None else best[-1])
+        if best is None or (n_against < best[0] and _shape(res) == shape0):
+            best = (n_against, res, ad, t_adapt, coarse, refined)
         if first is None:
             first = best
         if n_against == 0 or attempt == FOLD_ROUNDS:
@@ -380,14 +374,10 @@ def _mesh_refined(prep: _Prepared, part, k: int, **kw) -> TopologyResult:
         # own normals, and 1 -> 9 -> 14 -> 19 by the box's; the bunny's
         # ears at K = 50-800 came down to 0 in 1-5 rounds, up and down)
         best = first
-    n_against, res, ad, t_adapt, coarse, refined, _ = best
-    res.stats["patches_refined"] = refined
-    res.stats["coarse_patches_left"] = int(coarse.size)
+    n_against, res, ad, t_adapt, coarse, refined = best
+    t_refine = time.perf_counter() - t_all - t_adapt if refined else None
     res.stats["fold_rounds"] = fold_rounds
     res.stats["fold_round_failed"] = int(fold_failed)
-    if refined:
-        # the rounds in full; the stage timings are the kept round's
-        res.timings["refine"] = time.perf_counter() - t_all - t_adapt
     res.timings["adapt"] = t_adapt
     topo = analyse(ad.vertices, res.faces)
     if not topo.is_cts:
@@ -399,6 +389,21 @@ def _mesh_refined(prep: _Prepared, part, k: int, **kw) -> TopologyResult:
     res.stats["adapt_sliver_nodes"] = ad.slivers_relaxed
     res.stats["faces_against"] = n_against
     res.angle_histograms["after"] = angle_histogram(ad.vertices, res.faces)
+    return _finish(res, coarse, refined, t_refine)
+
+
+def _shape(res: TopologyResult) -> tuple[int, int, int]:
+    """Genus, boundary loops and components of a result."""
+    return tuple(int(res.stats[key]) for key in ("genus", "boundary_loops", "components"))
+
+
+def _finish(res: TopologyResult, coarse: np.ndarray, refined: int, t_refine: float | None) -> TopologyResult:
+    """The refinement's stats and time (``t_refine``: all rounds in full, the
+    stage timings being the kept round's; None where none ran) and the total."""
+    res.stats["patches_refined"] = refined
+    res.stats["coarse_patches_left"] = int(coarse.size)
+    if t_refine is not None:
+        res.timings["refine"] = t_refine
     res.timings["total"] = sum(v for key, v in res.timings.items() if key != "total")
     return res
 
