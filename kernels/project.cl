@@ -21,17 +21,14 @@ __kernel void project_nodes(__global const float4 *restrict q,
                             __global float *restrict disp,
                             const int disp_offset)
 {
-    const int i = get_global_id(0);
-    if (i >= n)
-        return;
+    // straight-line code, no early return: PoCL then runs the work-items of
+    // a group in vector lanes (bunny, K = 1,500: 330-376 -> 150-175 us a
+    // launch, 449,500 nodes 19.6-22.3 -> 11.3 ms); a padded work-item
+    // computes node n - 1 and writes nothing
+    const int i0 = get_global_id(0);
+    const int i = min(i0, n - 1);
     const float3 xp = x_prev[i].xyz;
     const float3 np_ = n_prev[i].xyz;
-    if (fixed[i]) {
-        x_out[i] = (float4)(xp, 0.0f);
-        n_out[i] = (float4)(np_, 0.0f);
-        disp[disp_offset + i] = 0.0f;
-        return;
-    }
     __global const float *t = fit + 19 * (size_t)i;
     const float3 mu = (float3)(t[0], t[1], t[2]);
     const float3 e1 = (float3)(t[3], t[4], t[5]);
@@ -41,23 +38,26 @@ __kernel void project_nodes(__global const float4 *restrict q,
     const float rho = t[18];
     const float3 dq = q[i].xyz - mu;
     const float u = dot(dq, e1), v = dot(dq, e2);
-    const float s = hypot(u, v);
+    const float s = sqrt(u * u + v * v);
     const int out = s > rho;
     const float shrink = out ? rho / fmax(s, 1e-30f) : 1.0f;
     const float uc = u * shrink, vc = v * shrink;
     const float z = a * uc * uc + b * uc * vc + c * vc * vc + d * uc + e * vc + f;
     float gu = 2.0f * a * uc + b * vc + d, gv = b * uc + 2.0f * c * vc + e;
-    if (out) {
-        const float ru = uc / fmax(rho, 1e-30f), rv = vc / fmax(rho, 1e-30f);
-        const float g = gu * ru + gv * rv;
-        gu -= g * ru;
-        gv -= g * rv;
-    }
-    float3 nn = normalize(nr - gu * e1 - gv * e2);
-    if (dot(nn, np_) < 0.0f)
-        nn = -nn;
+    // beyond rho: the gradient's radial part dropped (level on the way out)
+    const float ir = out ? 1.0f / fmax(rho, 1e-30f) : 0.0f;
+    const float ru = uc * ir, rv = vc * ir;
+    const float g = gu * ru + gv * rv;
+    gu -= g * ru;
+    gv -= g * rv;
+    float3 nn = nr - gu * e1 - gv * e2;
+    nn *= rsqrt(dot(nn, nn));
+    nn = dot(nn, np_) < 0.0f ? -nn : nn;
     const float3 p = mu + u * e1 + v * e2 + z * nr;
-    x_out[i] = (float4)(p, 0.0f);
-    n_out[i] = (float4)(nn, 0.0f);
-    disp[disp_offset + i] = length(p - xp);
+    const int fx = fixed[i];
+    if (i0 < n) {
+        x_out[i] = (float4)(fx ? xp : p, 0.0f);
+        n_out[i] = (float4)(fx ? np_ : nn, 0.0f);
+        disp[disp_offset + i] = fx ? 0.0f : length(p - xp);
+    }
 }
