@@ -74,3 +74,13 @@ __kernel void revert_nodes(__global const int *restrict vf_ptr,
         }
     }
 }
+
+// Whether any triangle folds, for a step whose flags the host reads later:
+// flags[slot] = 1 if any fold[j] (all writers write the same value).
+
+__kernel void fold_any(__global const uchar *restrict fold, const int t, __global int *restrict flags, const int slot)
+{
+    const int j = get_global_id(0);
+    if (j < t && fold[j])
+        flags[slot] = 1;
+}

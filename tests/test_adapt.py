@@ -252,6 +252,15 @@ def test_fold_kernels_match_numpy_reference(cl_device, fan_mesh):
     ag_k = cl_device.read(agb, np.empty(t, np.uint8)).astype(bool)
     np.testing.assert_array_equal(fold_k, fold_r)
     np.testing.assert_array_equal(ag_k, against_r)
+    # the step's "any fold" flag (batched steps): set in its own slot only,
+    # and not at all where no face folds
+    ak = cl_device.kernel("folds", "fold_any")
+    la = cl_device.local_size("fold_any")
+    flags = cl_device.empty(16)
+    cl_device.write(flags, np.zeros(4, np.int32))
+    cl_device.run(ak, "fold_any", -(-t // la) * la, foldb, np.int32(t), flags, np.int32(2))
+    cl_device.run(ak, "fold_any", -(-t // la) * la, cl_device.to_device(np.zeros(t, np.uint8)), np.int32(t), flags, np.int32(3))
+    np.testing.assert_array_equal(cl_device.read(flags, np.empty(4, np.int32)), [0, 0, int(fold_r.any()), 0])
     # undo: every node of a folded face goes back, with zero velocity and move
     order = np.argsort(f.reshape(-1), kind="stable")
     ptr = np.r_[0, np.cumsum(np.bincount(f.reshape(-1), minlength=n))]
@@ -322,6 +331,33 @@ def test_sliver_pass_lifts_the_smallest_angles(bunny_points):
         return sum((n[turned] * truth[tree.query(q)[1]]).sum(axis=1) < 0 for q in [x[t].mean(axis=1)] + [x[t[:, j]] for j in range(3)])
 
     assert (probes_against(b.vertices, n0) >= 3).all() and (probes_against(a.vertices, n1) <= 1).all()
+
+
+def test_batched_steps_match_step_by_step(bunny_points, monkeypatch):
+    """Steps run in batches without reading the fold flags in between; a
+    batch with a fold left over runs again step by step.  At K = 100 folds
+    are left over in the first batch (bunny, seed 0: steps 1 and 2), so both
+    paths run; the result is the one of every step read and checked."""
+    from topoest_cl import adapt as ad
+
+    r = estimate(bunny_points, 100, adapt_iterations=0)
+    surf = PointSurface(bunny_points, point_normals(bunny_points))
+    redone = []
+    leftover = ad._DeviceSteps.leftover
+
+    def spy(self, it0, it1):
+        out = leftover(self, it0, it1)
+        redone.append(out)
+        return out
+
+    monkeypatch.setattr(ad._DeviceSteps, "leftover", spy)
+    a = ad.adapt(r.vertices, r.faces, surf)
+    assert len(redone) == 7 and any(redone) and not all(redone)
+    monkeypatch.setattr(ad._DeviceSteps, "leftover", lambda self, it0, it1: True)
+    b = ad.adapt(r.vertices, r.faces, surf)
+    np.testing.assert_array_equal(a.vertices, b.vertices)
+    np.testing.assert_array_equal(a.max_displacement, b.max_displacement)
+    assert a.reverted == b.reverted > 0
 
 
 def test_kernel_and_reference_runs_agree(fan_mesh):

@@ -10,7 +10,8 @@ OpenCL kernel ``kernels/springs.cl``.  On a point cloud the whole step stays
 on the device: re-projection onto the quadric fitted at each node's nearest
 input sample (``kernels/project.cl``; the KD-tree search for that sample is
 refreshed on the host every few steps) and the fold check and undo
-(``kernels/folds.cl``).  On an input mesh the re-projection is the closest
+(``kernels/folds.cl``), in batches of steps that the host does not wait
+for (:class:`_DeviceSteps`).  On an input mesh the re-projection is the closest
 point on the input triangles around a vertex that walks with each node
 (``kernels/project_mesh.cl``; the exact closest triangle is found with open3d
 every few steps): a point on the mesh always, and 1.5-2x faster than an
@@ -434,10 +435,15 @@ def fold_check_reference(x, nrm, f, ref, was, x_prev=None, q_min: float = Q_MIN)
 class _DeviceSteps:
     """The adaptation loop kept on the device (point-cloud surfaces): spring
     step, re-projection (``kernels/project.cl``), fold check and undo
-    (``kernels/folds.cl``) run as kernels back to back; per step the host
-    reads one byte per face, and joins in only to refresh each node's
-    nearest sample every few steps (and if a fold survives 8 undo rounds).
-    Each step's node moves and stops are kept on the device until the end."""
+    (``kernels/folds.cl``) run as kernels back to back.  Steps run in
+    batches between the host's reads (:meth:`step_batched`: two undo rounds
+    and a flag per step, read at the batch's end), so the device never waits
+    for the host within a batch; a batch with a fold left over runs again
+    step by step (:meth:`step`: the host reads one byte per face per step,
+    undoes until clean and, if a fold survives 8 undo rounds, undoes the
+    rest itself).  Bunny points, K = 1,500: the device idle 23 ms of a 49 ms
+    loop, against 39 of 65 ms with every step read.  Each step's node moves
+    and stops are kept on the device until the end."""
 
     #: undo rounds run before the first read of the fold flags (a round with
     #: no fold changes nothing; bunny K = 1500: the same result with 0, 1 or
@@ -496,6 +502,10 @@ class _DeviceSteps:
         # that take it
         self._bound: dict[tuple[str, int], object] = {}
         self._spring_params: tuple | None = None
+        self.anyb = dev.empty(4 * max(self.iterations, 1))
+        dev.write(self.anyb, np.zeros(max(self.iterations, 1), np.int32))
+        self._snap: list | None = None
+        self._snap_cur = 0
 
     def _kernel(self, which: str, a: int):
         k = self._bound.get((which, a))
@@ -512,6 +522,8 @@ class _DeviceSteps:
             elif which == "fold":
                 k = dev.bound("folds", "fold_check", self.xb[b], self.xb[a], np.float32(Q_MIN), self.nb[b], self.faces, self.ref,
                               self.wb[a], np.int32(self.t), self.foldb, self.wb[b])
+            elif which == "any":
+                k = dev.bound("folds", "fold_any", self.foldb, np.int32(self.t), self.anyb, np.int32(0))
             else:
                 k = dev.bound("folds", "revert_nodes", self.vf_ptr, self.vf_idx, self.foldb, self.xb[a], self.nb[a],
                               np.int32(self.n), self.xb[b], self.nb[b], self.spring.v, self.stopb, self.dispb, np.int32(0))
@@ -554,6 +566,56 @@ class _DeviceSteps:
         rk.set_arg(rk.num_args - 1, np.int32(off))
         dev.launch(rk, "revert_nodes", self.items_r)
         return True
+
+    #: undo rounds per step in a batch, run without a read (bunny points,
+    #: K = 100: with 1 a fold was left after it in 48 of 50 steps, with 2 in
+    #: 2; none at K = 400 or 1,500, nor on the rocker arm)
+    batch_rounds = 2
+
+    def _state(self, cur: int) -> list:
+        return [self.xb[cur], self.nb[cur], self.wb[cur], self.spring.v] + ([self.hint] if self.mesh else [])
+
+    def snapshot(self) -> None:
+        """Keep the accepted state on the device for :meth:`restore`."""
+        import pyopencl as cl
+
+        live = self._state(self.cur)
+        if self._snap is None:
+            self._snap = [self.dev.empty(b.size) for b in live]
+        for src, dst in zip(live, self._snap):
+            cl.enqueue_copy(self.dev.queue, dst, src)
+        self._snap_cur = self.cur
+
+    def restore(self, it0: int, it1: int) -> None:
+        """Back to the :meth:`snapshot` state, steps ``it0 .. it1 - 1`` forgotten."""
+        import pyopencl as cl
+
+        self.cur = self._snap_cur
+        for src, dst in zip(self._snap, self._state(self.cur)):
+            cl.enqueue_copy(self.dev.queue, dst, src)
+        span = (it1 - it0) * self.n
+        cl.enqueue_copy(self.dev.queue, self.stopb, np.zeros(span, np.uint8), dst_offset=it0 * self.n)
+
+    def leftover(self, it0: int, it1: int) -> bool:
+        """Whether a fold was left after any batched step ``it0 .. it1 - 1``."""
+        flags = self.dev.read(self.anyb, np.empty(max(self.iterations, 1), np.int32))
+        return bool(flags[it0:it1].any())
+
+    def step_batched(self, it: int) -> None:
+        """As :meth:`step` on the device, with :attr:`batch_rounds` undo rounds
+        and no read: whether a fold is left is logged for :meth:`leftover`."""
+        a, b = self.cur, 1 - self.cur
+        off = it * self.n
+        pk = self._kernel("proj", a)
+        pk.set_arg(pk.num_args - 1, np.int32(off))
+        self.dev.launch(pk, self._proj_name, self.items_p)
+        for _ in range(self.batch_rounds):
+            self._check_and_undo(a, b, off, read=False)
+        self.dev.launch(self._kernel("fold", a), "fold_check", self.items_f)
+        ak = self._kernel("any", a)
+        ak.set_arg(ak.num_args - 1, np.int32(it))
+        self.dev.launch(ak, "fold_any", self.items_f)
+        self.cur = b
 
     def step(self, it: int, f, ref, host_projection=None) -> None:
         """After the spring step into ``xs``: re-project (on the device, or by
@@ -803,7 +865,11 @@ def adapt(
         return p - centre, n
 
     fan_folded = _folded(x, f, onrm)
+    x_setup = x
     x, nrm, unfolded = _untangle(x, f, onrm, indptr, nbr, on_border, project_once, fan_folded)
+    # the samples nearest the nodes, already found, serve the first step
+    # unless the unfolding moved nodes (one search of two, of three, saved)
+    first_hint = hint if x is x_setup else None
     # orientation reference: a fold turns a face against it (its normal at
     # the start, or after unfolding for the faces the unfolding turned over)
     ref = _face_normals(x, f)
@@ -836,7 +902,9 @@ def adapt(
     reverted = 0
     t0 = time.perf_counter()
     pb = progress.bar(int(iterations), "adaptation")
-    for it in range(int(iterations)):
+
+    def one_step(it: int, batched: bool) -> None:
+        nonlocal x, nrm, v, was, reverted
         # the nearest-sample search is refreshed every few steps: nodes move
         # little per step (bunny, K = 800 and 1,500: the same angles, Q and
         # mean distance to 0.1 % with a refresh every 1, 5 or 10 steps; at
@@ -850,14 +918,17 @@ def adapt(
         if steps is not None:
             steps.spring_step(c, gamma, m, dt)
             if on_device and refresh:
-                q = steps.spring_out()
-                fit = surface.fit_rows(surface.nearest(q + centre))
+                near = first_hint if it == 0 and first_hint is not None else surface.nearest(steps.spring_out() + centre)
+                fit = surface.fit_rows(near)
                 fit[:, 0:3] -= centre
                 steps.set_fits(fit)
             elif mesh is not None and refresh:
                 # the search starts again at a corner of the exact closest triangle
                 steps.set_hints(surface.closest_vertices(steps.spring_out() + centre))
-            steps.step(it, f, ref, None if (on_device or mesh is not None) else host_projection)
+            if batched:
+                steps.step_batched(it)
+            else:
+                steps.step(it, f, ref, None if (on_device or mesh is not None) else host_projection)
         else:
             if kern is not None:
                 xn = kern.step(x, nrm, c, gamma, m, dt)
@@ -877,6 +948,9 @@ def adapt(
                     v[stopped] = 0.0
             disp[it] = float(np.sqrt(((xn - x) ** 2).sum(axis=1)).max())
             x, nrm = xn, nn
+
+    def after_step(it: int) -> None:
+        nonlocal x, line, rest_slot
         if on_border.any() and (it + 1) % refresh_every == 0 and it + 1 < iterations:
             # the border's direction follows its nodes; corners stay corners
             if steps is not None:
@@ -891,7 +965,30 @@ def adapt(
             rest_slot = rest_lengths(x, f, eof)[1][slot_edge]
             if kern is not None:
                 kern.set_rest(rest_slot)
-        pb.update(1)
+
+    # steps run in batches between the host's reads (refreshes, border and
+    # rest-length updates) without waiting for the device in between: each
+    # step's fold flags are only read at the batch's end, and a batch with a
+    # fold left over runs again step by step from its start (the same result:
+    # undo rounds with nothing to undo change nothing)
+    batched = steps is not None and (on_device or mesh is not None)
+    n_it = int(iterations)
+    cuts = {j for j in range(1, n_it) if j % refresh_every == 0 or j == n_it - FINAL_REFRESH or (rest_every and j % rest_every == 0)}
+    bounds = [0, *sorted(cuts), n_it] if n_it else [0]
+    for it0, it1 in zip(bounds[:-1], bounds[1:]):
+        if batched:
+            steps.snapshot()
+            for it in range(it0, it1):
+                one_step(it, True)
+            if steps.leftover(it0, it1):
+                steps.restore(it0, it1)
+                for it in range(it0, it1):
+                    one_step(it, False)
+        else:
+            for it in range(it0, it1):
+                one_step(it, False)
+        after_step(it1 - 1)
+        pb.update(it1 - it0)
     if steps is not None:
         x, disp, reverted = steps.finish()
     pb.close()

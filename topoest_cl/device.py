@@ -61,6 +61,8 @@ LOCAL_SIZE = {
     ("fold_check", "gpu"): 64,
     ("revert_nodes", "cpu"): 64,
     ("revert_nodes", "gpu"): 64,
+    ("fold_any", "cpu"): 64,
+    ("fold_any", "gpu"): 64,
 }
 
 #: Points handled by one work-item of the assignment kernel (float16 lanes).
