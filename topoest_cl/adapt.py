@@ -90,6 +90,20 @@ def rest_lengths(vertices: np.ndarray, faces: np.ndarray, edges=None) -> tuple[n
     return e, total / cnt
 
 
+def edge_faces(face_edges: np.ndarray, n_edges: int) -> np.ndarray:
+    """The faces on each edge ``(E, 2)``, -1 second on a border edge, from
+    each face corner's edge ``(F, 3)`` (:func:`topology.edges_of`)."""
+    fe = np.asarray(face_edges, np.int64).reshape(-1)
+    order = np.argsort(fe, kind="stable")
+    start = np.searchsorted(fe[order], np.arange(n_edges))
+    cnt = np.bincount(fe, minlength=n_edges)
+    out = np.full((n_edges, 2), -1, np.int64)
+    out[:, 0] = order[start] // 3
+    two = cnt > 1
+    out[two, 1] = order[start[two] + 1] // 3
+    return out
+
+
 def csr_adjacency(n: int, edges: np.ndarray, rest: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """CSR vertex adjacency: ``indptr (n + 1,)``, neighbours and rest lengths per slot."""
     a = np.concatenate([edges[:, 0], edges[:, 1]])
@@ -450,11 +464,13 @@ class _DeviceSteps:
     #: 2, and 1 the fastest by a few ms, one launch pair saved per step)
     blind_rounds = 1
 
-    def __init__(self, dev, spring: SpringKernel, f, ref, fixed, x, nrm, was, iterations: int, mesh=None):
+    def __init__(self, dev, spring: SpringKernel, f, ref, fixed, x, nrm, was, iterations: int, mesh=None, slot_faces=None):
         """``mesh``: for an input mesh, its vertices ``(M, 3)`` (centred like
         ``x``), faces, oriented unit face normals and vertex -> face CSR
         (``ptr``, ``idx``); then nodes are projected onto it
-        (``kernels/project_mesh.cl``) instead of onto quadric fits."""
+        (``kernels/project_mesh.cl``) instead of onto quadric fits.
+        ``slot_faces``: the faces on each CSR slot's edge ``(slots, 2)``
+        (:func:`edge_faces`), for :meth:`update_rest`."""
         self.dev, self.spring = dev, spring
         self.n, self.t = x.shape[0], f.shape[0]
         self.mesh = mesh is not None
@@ -502,6 +518,11 @@ class _DeviceSteps:
         # that take it
         self._bound: dict[tuple[str, int], object] = {}
         self._spring_params: tuple | None = None
+        self.slots = 0 if slot_faces is None else len(slot_faces)
+        if self.slots:
+            self.slot_faces = dev.to_device(np.asarray(slot_faces, np.int32))
+            ls_s = dev.local_size("rest_lengths")
+            self.items_s = -(-self.slots // ls_s) * ls_s
         self.anyb = dev.empty(4 * max(self.iterations, 1))
         dev.write(self.anyb, np.zeros(max(self.iterations, 1), np.int32))
         self._snap: list | None = None
@@ -522,6 +543,8 @@ class _DeviceSteps:
             elif which == "fold":
                 k = dev.bound("folds", "fold_check", self.xb[b], self.xb[a], np.float32(Q_MIN), self.nb[b], self.faces, self.ref,
                               self.wb[a], np.int32(self.t), self.foldb, self.wb[b])
+            elif which == "rest":
+                k = dev.bound("rest", "rest_lengths", self.xb[a], self.faces, self.slot_faces, np.int32(self.slots), self.spring.rest)
             elif which == "any":
                 k = dev.bound("folds", "fold_any", self.foldb, np.int32(self.t), self.anyb, np.int32(0))
             else:
@@ -573,7 +596,12 @@ class _DeviceSteps:
     batch_rounds = 2
 
     def _state(self, cur: int) -> list:
-        return [self.xb[cur], self.nb[cur], self.wb[cur], self.spring.v] + ([self.hint] if self.mesh else [])
+        return [self.xb[cur], self.nb[cur], self.wb[cur], self.spring.v, self.spring.rest] + ([self.hint] if self.mesh else [])
+
+    def update_rest(self) -> None:
+        """Rest lengths (eqs. 11-12) from the accepted positions, on the device
+        (``kernels/rest.cl``)."""
+        self.dev.launch(self._kernel("rest", self.cur), "rest_lengths", self.items_s)
 
     def snapshot(self) -> None:
         """Keep the accepted state on the device for :meth:`restore`."""
@@ -891,7 +919,10 @@ def adapt(
     if device_loop and on_mesh:
         fnm, ptr, idx, mf = surface.triangle_table()
         mesh = (surface.points - centre, mf, fnm * mesh_side, ptr, idx)
-    steps = _DeviceSteps(kern.dev, kern, f, ref, fixed, x, nrm, was, int(iterations), mesh=mesh) if device_loop else None
+    steps = None
+    if device_loop:
+        steps = _DeviceSteps(kern.dev, kern, f, ref, fixed, x, nrm, was, int(iterations), mesh=mesh,
+                             slot_faces=edge_faces(eof[2], len(e))[slot_edge] if rest_every else None)
 
     def host_projection(q):
         # an input mesh: the closest point there, its normal turned once for all
@@ -929,6 +960,8 @@ def adapt(
                 steps.step_batched(it)
             else:
                 steps.step(it, f, ref, None if (on_device or mesh is not None) else host_projection)
+            if rest_every and (it + 1) % rest_every == 0 and it + 1 < iterations:
+                steps.update_rest()
         else:
             if kern is not None:
                 xn = kern.step(x, nrm, c, gamma, m, dt)
@@ -959,9 +992,7 @@ def adapt(
             line[fixed, :3] = 0.0
             if kern is not None:
                 kern.set_lines(line)
-        if rest_every and (it + 1) % rest_every == 0 and it + 1 < iterations:
-            if steps is not None:
-                x = steps.positions()
+        if rest_every and (it + 1) % rest_every == 0 and it + 1 < iterations and steps is None:
             rest_slot = rest_lengths(x, f, eof)[1][slot_edge]
             if kern is not None:
                 kern.set_rest(rest_slot)
@@ -973,7 +1004,8 @@ def adapt(
     # undo rounds with nothing to undo change nothing)
     batched = steps is not None and (on_device or mesh is not None)
     n_it = int(iterations)
-    cuts = {j for j in range(1, n_it) if j % refresh_every == 0 or j == n_it - FINAL_REFRESH or (rest_every and j % rest_every == 0)}
+    # (the host loop renews the rest lengths itself: a cut at every step)
+    cuts = {j for j in range(1, n_it) if j % refresh_every == 0 or j == n_it - FINAL_REFRESH or not batched}
     bounds = [0, *sorted(cuts), n_it] if n_it else [0]
     for it0, it1 in zip(bounds[:-1], bounds[1:]):
         if batched:

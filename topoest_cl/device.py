@@ -63,6 +63,8 @@ LOCAL_SIZE = {
     ("revert_nodes", "gpu"): 64,
     ("fold_any", "cpu"): 64,
     ("fold_any", "gpu"): 64,
+    ("rest_lengths", "cpu"): 64,
+    ("rest_lengths", "gpu"): 64,
 }
 
 #: Points handled by one work-item of the assignment kernel (float16 lanes).
