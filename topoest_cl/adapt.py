@@ -106,13 +106,15 @@ def edge_faces(face_edges: np.ndarray, n_edges: int) -> np.ndarray:
 
 def csr_adjacency(n: int, edges: np.ndarray, rest: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """CSR vertex adjacency: ``indptr (n + 1,)``, neighbours and rest lengths per slot."""
-    a = np.concatenate([edges[:, 0], edges[:, 1]])
-    b = np.concatenate([edges[:, 1], edges[:, 0]])
+    a = np.concatenate([edges[:, 0], edges[:, 1]]).astype(np.int64)
+    b = np.concatenate([edges[:, 1], edges[:, 0]]).astype(np.int64)
     r = np.concatenate([rest, rest])
-    o = np.lexsort((b, a))
+    # the (a, b) keys are unique: one argsort, not a lexsort (bunny K = 1,500:
+    # 2.7 -> 0.5 ms, the same order)
+    o = np.argsort(a * n + b)
     indptr = np.zeros(n + 1, np.int64)
-    np.add.at(indptr, a + 1, 1)
-    return np.cumsum(indptr), b[o], r[o]
+    indptr[1:] = np.cumsum(np.bincount(a, minlength=n))
+    return indptr, b[o], r[o]
 
 
 def spring_step_reference(x, v, nrm, indptr, nbr, rest, line, c, gamma, m, dt):
@@ -902,7 +904,8 @@ def adapt(
     # the start, or after unfolding for the faces the unfolding turned over)
     ref = _face_normals(x, f)
     ref = np.where(((ref * fn0).sum(axis=1) > 0)[:, None], fn0, ref)
-    was = _folded(x, f, nrm)  # still folded after the unfolding: no step's doing
+    # still folded after the unfolding: no step's doing
+    was = fan_folded if x is x_setup else _folded(x, f, nrm)
     # folded in the fan mesh and left as they were by the unfolding: the
     # sliver pass may still turn them
     stuck = was & fan_folded & ((ref * fn0).sum(axis=1) > 0)
