@@ -391,6 +391,33 @@ def test_batched_steps_match_step_by_step(bunny_points, monkeypatch):
     assert a.reverted == b.reverted > 0
 
 
+def test_side_repair_puts_nodes_back_on_their_side():
+    """A node of a thin part's top sheet (its faces point up) put on the
+    bottom (the data's normal there points down) goes back to the top, to
+    the nearest sample within its mean edge; no other node moves, and a
+    mesh with every node on its side is left as it is."""
+    from topoest_cl.adapt import side_repair
+
+    pts = shapes.thin_plate(60_000, size=20.0)
+    r = estimate(pts, 60, adapt_iterations=0)
+    surf = PointSurface(pts, point_normals(pts))
+    x, f = r.vertices, r.faces
+    same, moved = side_repair(x, f, surf)
+    assert moved == 0 and np.array_equal(same, x)
+    # five top nodes well inside the rim, mirrored onto the bottom
+    top = np.flatnonzero((x[:, 2] > 0.45) & (np.abs(x[:, :2]).max(axis=1) < 6))
+    pick = top[:: max(1, top.size // 5)][:5]
+    assert pick.size == 5
+    bad = x.copy()
+    bad[pick, 2] = -bad[pick, 2]
+    got, moved = side_repair(bad, f, surf)
+    assert moved == 5
+    assert (got[pick, 2] > 0.45).all()
+    assert np.linalg.norm(got[pick, :2] - x[pick, :2], axis=1).max() < 1.0
+    rest_ = np.setdiff1d(np.arange(len(x)), pick)
+    np.testing.assert_array_equal(got[rest_], bad[rest_])
+
+
 def test_kernel_and_reference_runs_agree(fan_mesh):
     v, f, surf = fan_mesh
     a = adapt(v, f, surf, iterations=50)

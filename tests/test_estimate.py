@@ -142,20 +142,23 @@ def test_thin_plate_rim_makes_no_spikes(plate):
         assert off.max() < 0.03 and inside.max() < 0.03, it
 
 
-@pytest.mark.parametrize("k, most", [(100, 0), (200, 0), (800, 0)])
-def test_thin_plate_faces_follow_the_box(plate, k, most):
-    """Faces against the box's exact normals after adaptation: measured 0
-    at K = 100, 200 and 800 (seed 0); 1 and 29 at K = 100 and 800 before
-    the rim's fits were kept from running off, 1 at K = 800 before they
-    were kept to one face of the plate.  Near the corners, where patches
-    wrap the rim round two sides, 3 remain at other K and seeds (K = 100
-    to 1500, seeds 0-2: 3 faces in all, at K = 400, seed 2; 28 before the
-    fold rounds, 74 before that)."""
+@pytest.mark.parametrize("k, seed", [(100, 0), (200, 0), (400, 2), (800, 0), (1500, 1)])
+def test_thin_plate_faces_follow_the_box(plate, k, seed):
+    """No face against the box's exact normals after adaptation.  Where
+    patches wrap the rim, their centroids and junctions lie inside the
+    plate, as near to one side as to the other: some were projected onto
+    the side the mesh is not on there, and the faces round them turned over
+    (K = 100 to 1,500, seeds 0-2: 3 faces at K = 400, seed 2, before the
+    adaptation put such nodes back on their side, :func:`adapt._side_repair`;
+    28 before the fold rounds, 74 before that; 0 now in all 24 runs)."""
     from test_adapt import faces_against
 
     d = np.stack([0.5 - plate[:, 2], plate[:, 2] + 0.5, plate[:, 0] + 50, 50 - plate[:, 0], plate[:, 1] + 50, 50 - plate[:, 1]], 1)
     dirs = np.array([[0, 0, 1], [0, 0, -1], [-1, 0, 0], [1, 0, 0], [0, -1, 0], [0, 1, 0]], float)
-    assert faces_against(estimate(plate, k), plate, dirs[np.argmin(d, axis=1)]) <= most
+    r = estimate(plate, k, seed=seed)
+    assert faces_against(r, plate, dirs[np.argmin(d, axis=1)]) == 0
+    if (k, seed) == (400, 2):
+        assert r.stats["adapt_side_nodes"] > 0
 
 
 @pytest.mark.parametrize("k", [100, 800])

@@ -71,6 +71,8 @@ class AdaptResult:
     reverted: int = 0
     unfolded: int = 0
     slivers_relaxed: int = 0
+    #: nodes :func:`_side_repair` moved to the other side of a thin part
+    side_moved: int = 0
     #: ``(T,) bool``: faces left turned over, against the surface normal at
     #: their nodes (see the end of :func:`adapt`), the normals oriented by
     #: the data where it tells (:func:`_data_side`)
@@ -274,6 +276,85 @@ def _data_side(surface, hint: np.ndarray, nrm: np.ndarray, vn: np.ndarray, side:
     dot = np.einsum("ij,ij->i", nrm, o)
     data = np.where(dot * np.sign(vote)[rg] < 0, -1.0, 1.0)[:, None]
     return np.where((sure[rg] & (np.abs(dot) > NODE_AGREE))[:, None], data, side)
+
+
+#: At most this many rounds of :func:`_side_repair`.
+SIDE_ROUNDS = 4
+#: The far side of a thin part lies within about 45 degrees of the normal.
+ACROSS = 0.7
+
+
+def _side_repair(x, f, indptr, nbr, surface, hint, rounds: int = SIDE_ROUNDS, k: int = 2048) -> tuple[np.ndarray, int]:
+    """Nodes ``x (V, 3)`` put on the side of a thin part that the mesh says
+    they are on: where a node's mesh normal (its faces and its neighbours'
+    summed) points against the data's normal at its nearest sample ``hint
+    (V,)`` (oriented along the data, each region's sign by the vote of its
+    nodes, as :func:`_data_side`), by over 120 degrees, the node moves to
+    the nearest sample within its mean edge whose normal agrees with the
+    mesh's by under 60 degrees.  Such a node is a vertex of the far side
+    projected onto the near one: on a 100 x 100 x 1 plate patches wrap the
+    rim, and their centroids and junctions lie inside the plate, as near to
+    one side as to the other.  Returns positions (on the samples, for the
+    caller to project) and the number of nodes moved."""
+    on, region = surface.oriented_normals()
+    deg = np.diff(indptr)
+    own = np.repeat(np.arange(len(x)), deg)
+    moved = 0
+    for _ in range(rounds):
+        vn = _ring_normals(_face_normals(x, f), f, indptr, nbr, rings=1)
+        vu = vn / np.maximum(np.linalg.norm(vn, axis=1, keepdims=True), 1e-300)
+        rg = np.take(region, hint)
+        vote = np.bincount(rg, weights=np.einsum("ij,ij->i", vu, np.take(on, hint, axis=0)), minlength=int(region.max()) + 1)
+        sign = np.sign(vote)  # each region's outward sign, by its nodes
+        out = lambda idx: np.take(on, idx, axis=0) * sign[np.take(region, idx)][..., None]
+        wrong = np.flatnonzero(np.einsum("ij,ij->i", vu, out(hint)) < -0.5)
+        if wrong.size:
+            # and most of its neighbours are on the side its faces face (a
+            # fold of the mesh on one side, an ear's at K = 200, has them
+            # all on the node's side: moving it would take the fold across)
+            cnt = deg[wrong]
+            slot = np.repeat(indptr[wrong] - np.r_[0, np.cumsum(cnt)[:-1]], cnt) + np.arange(cnt.sum())
+            nb_out = out(np.take(hint, nbr[slot]))
+            agree = np.einsum("ij,ij->i", nb_out, np.repeat(vu[wrong], cnt, axis=0)) > 0.5
+            share = np.bincount(np.repeat(np.arange(wrong.size), cnt), weights=agree, minlength=wrong.size) / np.maximum(cnt, 1)
+            wrong = wrong[share >= 0.5]
+        if wrong.size == 0:
+            break
+        mean_edge = np.bincount(own, weights=np.linalg.norm(x[nbr] - x[own], axis=1), minlength=len(x)) / np.maximum(deg, 1)
+        # the far side lies a thickness away, beyond the near side's samples
+        # round the node: many neighbours, only those within its mean edge
+        dist, idx = surface.tree.query(x[wrong], k=min(k, len(surface.points)), distance_upper_bound=float(mean_edge[wrong].max()))
+        found = np.isfinite(dist)
+        idx = np.where(found, idx, 0)
+        ok = (np.einsum("ijk,ik->ij", out(idx), vu[wrong]) > 0.5) & found & (dist < mean_edge[wrong, None])
+        # straight across the part (along the node's data normal), and more
+        # than two sample spacings away: a sample just beside the node whose
+        # normal turns (a crease, a fold of the mesh) is no other side
+        across = np.abs(np.einsum("ijk,ik->ij", surface.points[idx] - x[wrong, None, :], np.take(on, hint[wrong], axis=0)))
+        ok &= (across > ACROSS * np.maximum(dist, 1e-300)) & (dist > 2.0 * surface.spacing[hint[wrong], None])
+        has = ok.any(axis=1)
+        if not has.any():
+            break
+        to = idx[np.flatnonzero(has), np.argmax(ok[has], axis=1)]
+        x = x.copy()
+        hint = hint.copy()
+        x[wrong[has]] = surface.points[to]
+        hint[wrong[has]] = to
+        moved += int(has.sum())
+    return x, moved
+
+
+def side_repair(vertices: np.ndarray, faces: np.ndarray, surface) -> tuple[np.ndarray, int]:
+    """:func:`_side_repair` on a mesh (vertices ``(V, 3)``, faces ``(T, 3)``)
+    on a point-cloud ``surface``: the vertices put on their side of thin
+    parts (on samples) and how many moved; 0 on any other surface."""
+    x = np.asarray(vertices, np.float64)
+    f = np.asarray(faces, np.int64)
+    if getattr(surface, "is_mesh", False) or not hasattr(surface, "oriented_normals") or not hasattr(surface, "tree") or len(f) == 0:
+        return x, 0
+    e, _, _ = edges_of(f)
+    indptr, nbr, _ = csr_adjacency(len(x), e, np.zeros(len(e)))
+    return _side_repair(x, f, indptr, nbr, surface, surface.nearest(x), rounds=SIDE_ROUNDS)
 
 
 def _ring_normals(fn: np.ndarray, f: np.ndarray, indptr: np.ndarray, nbr: np.ndarray, rings: int = 2) -> np.ndarray:
@@ -833,6 +914,7 @@ def adapt(
     refresh_every: int = 25,
     sliver_deg: float = 20.0,
     rest_every: int = 10,
+    side_repair: bool = False,
 ) -> AdaptResult:
     """Adapt a triangle mesh (vertices ``(V, 3)``, faces ``(T, 3)``) on
     ``surface`` (a :mod:`surface` object: ``project_with_normals``) for
@@ -841,7 +923,8 @@ def adapt(
     current mesh every so many steps; 0 keeps the initial ones.
     ``refresh_every``: each node's nearest input sample (whose fit it is
     projected onto) and the border's directions are found again every so
-    many steps."""
+    many steps.  ``side_repair``: first put nodes on the side of a thin
+    part their faces face (:func:`_side_repair`; point clouds only)."""
     for name, val in (("m", m), ("gamma", gamma), ("c", c), ("dt", dt)):
         if not np.isfinite(val) or val < 0 or (name in ("m", "dt") and val == 0):
             raise ValueError(f"{name} must be a positive number, got {val}")
@@ -874,10 +957,18 @@ def adapt(
         return p - centre, n
 
     _, nrm = project(x, True)
+    is_mesh = getattr(surface, "is_mesh", False)
+    side_moved = side_turned = 0
+    if side_repair and not is_mesh and hasattr(surface, "oriented_normals") and hasattr(surface, "tree") and iterations:
+        x_fan = x
+        x, side_moved = _side_repair(x, f, indptr, nbr, surface, hint, rounds=SIDE_ROUNDS)
+        if side_moved:
+            x, nrm = project(x, True)
+            # the faces it turned over count as unfolded
+            side_turned = int(((_face_normals(x_fan, f) * _face_normals(x, f)).sum(axis=1) <= 0).sum())
     # surface normals turned to the mesh's side (point normals are unoriented)
     fn0 = _face_normals(x, f)
     vn = _ring_normals(fn0, f, indptr, nbr)
-    is_mesh = getattr(surface, "is_mesh", False)
     if is_mesh:
         # an input mesh's normals are oriented: one sign for the whole mesh
         # (per node it would follow a fold instead of exposing it)
@@ -897,6 +988,7 @@ def adapt(
     fan_folded = _folded(x, f, onrm)
     x_setup = x
     x, nrm, unfolded = _untangle(x, f, onrm, indptr, nbr, on_border, project_once, fan_folded)
+    unfolded += side_turned
     # the samples nearest the nodes, already found, serve the first step
     # unless the unfolding moved nodes (one search of two, of three, saved)
     first_hint = hint if x is x_setup else None
@@ -1057,5 +1149,6 @@ def adapt(
     out = x + centre
     out[fixed] = x0[fixed]  # exactly, not up to the centring round-off
     return AdaptResult(
-        vertices=out, max_displacement=disp, timings=timings, reverted=reverted, unfolded=unfolded, slivers_relaxed=slivers, against=against
+        vertices=out, max_displacement=disp, timings=timings, reverted=reverted, unfolded=unfolded, slivers_relaxed=slivers, against=against,
+        side_moved=side_moved,
     )

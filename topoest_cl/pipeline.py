@@ -321,7 +321,7 @@ def _mesh_refined(prep: _Prepared, part, k: int, **kw) -> TopologyResult:
     the fewest faces against is returned where it has at most
     :data:`FOLD_GAIN` of the first one's, else the first.  ``stats["faces_against"]``
     counts those left, ``stats["fold_rounds"]`` the rounds run."""
-    from .adapt import adapt
+    from .adapt import adapt, side_repair
     from .partition import refine
 
     kw0 = {"device": kw["device"], "seed": kw["seed"]}
@@ -339,6 +339,18 @@ def _mesh_refined(prep: _Prepared, part, k: int, **kw) -> TopologyResult:
     for attempt in range(FOLD_ROUNDS + 1):
         t0 = time.perf_counter()
         ad = adapt(res.initial_vertices, res.faces, prep.surface, iterations=iters, m=m, gamma=gamma, c=c, dt=dt, device=kw["device"])
+        if ad.against.any() and side_repair(res.initial_vertices, res.faces, prep.surface)[1]:
+            # a thin part's far-side vertices projected onto its near side
+            # (patches wrapping a 100 x 100 x 1 plate's rim: K = 400, seed
+            # 2, 3 faces turned over, none with them put back); kept only
+            # where it leaves none (else the rounds below refine round the
+            # faces as they were: the rocker arm points, K = 50, seed 2,
+            # went 3 -> 1 faces with it and the next round changed the genus;
+            # without it 3 -> 0 in three rounds)
+            side = adapt(res.initial_vertices, res.faces, prep.surface, iterations=iters, m=m, gamma=gamma, c=c, dt=dt, device=kw["device"],
+                         side_repair=True)
+            if not side.against.any():
+                ad = side
         t_adapt = time.perf_counter() - t0
         n_against = int(ad.against.sum())
         if best is None or (n_against < best[0] and _shape(res) == shape0):
@@ -387,6 +399,7 @@ def _mesh_refined(prep: _Prepared, part, k: int, **kw) -> TopologyResult:
     res.stats["adapt_reverted_nodes"] = ad.reverted
     res.stats["adapt_unfolded_faces"] = ad.unfolded
     res.stats["adapt_sliver_nodes"] = ad.slivers_relaxed
+    res.stats["adapt_side_nodes"] = ad.side_moved
     res.stats["faces_against"] = n_against
     res.angle_histograms["after"] = angle_histogram(ad.vertices, res.faces)
     return _finish(res, coarse, refined, t_refine)
@@ -653,6 +666,7 @@ def _mesh(
         "adapt_reverted_nodes": 0,
         "adapt_unfolded_faces": 0,
         "adapt_sliver_nodes": 0,
+        "adapt_side_nodes": 0,
     }
     timings["total"] = sum(v for key, v in timings.items())
     centroids_out = cproj[kept]
