@@ -45,6 +45,10 @@ The faces left turned over at the end are reported (``AdaptResult.against``),
 judged on a point cloud by the data's normals oriented along its graph
 (:func:`normals.orient_normals`), which a wide fold of the mesh does not
 turn; the pipeline refines the patches round them (``pipeline.FOLD_ROUNDS``).
+Before that it tries :func:`side_repair`: on a part thinner than a patch (a
+plate's rim wrapped by patches) a centroid or junction lies inside the
+part, as near one side as the other, and some land on the side the mesh is
+not on there; put back across, the faces round them face the right way.
 """
 
 from __future__ import annotations
