@@ -161,6 +161,17 @@ def test_thin_plate_faces_follow_the_box(plate, k, seed):
         assert r.stats["adapt_side_nodes"] > 0
 
 
+@pytest.mark.parametrize("k, seed", [(531, 17680), (578, 61280)])
+def test_sparser_thin_plate_keeps_its_genus(k, seed):
+    """The plate at 160,000 points (median spacing 0.57, under twice its
+    thickness): PCA normals whose neighbours reached the other side tilted,
+    and edges across the plate made a handle (genus 4 and 1 at these K and
+    seeds, 3 of 12 random ones); with those points' normals taken from
+    their 8 nearest (surface.local_normals), 12 of 12 closed, genus 0."""
+    r = estimate(shapes.thin_plate(160_000), k, seed=seed, adapt_iterations=0)
+    assert_cts(r, genus=0, loops=0)
+
+
 @pytest.mark.parametrize("k", [100, 800])
 def test_thin_plate_is_split_by_subclustering(plate, k):
     # patch radius (about 100 / sqrt(k / 2)) far above the thickness 1

@@ -137,6 +137,55 @@ def test_thin_plate_graph_keeps_its_faces_apart():
         assert np.array_equal(repair_normals(n, nb), n), name
 
 
+def test_sheet_variation_kernel_matches_numpy_reference(cl_device):
+    """kernels/sheet.cl against the closed-form NumPy reference (itself
+    against eigvalsh): a sparse thin plate (one sheet, two sheets, the rim's
+    crease) and a sphere, far from the origin."""
+    from scipy.spatial import cKDTree
+
+    from topoest_cl.surface import sheet_variation, sheet_variation_reference
+
+    p = np.r_[shapes.thin_plate(3000, size=20.0), shapes.sphere(2000) * 5 + [30.0, 0.0, 0.0]] + [1e3, -2e3, 5e2]
+    _, nb = cKDTree(p).query(p, 17)
+    nb = nb[:, 1:]
+    q = p[nb] - p[nb].mean(axis=1, keepdims=True)
+    w = np.linalg.eigvalsh(np.einsum("nki,nkj->nij", q, q))
+    ref = sheet_variation_reference(p, nb)
+    np.testing.assert_allclose(ref, w[:, 0] / w.sum(axis=1), atol=1e-12)
+    got = sheet_variation(p, nb, device=cl_device)
+    np.testing.assert_allclose(got, ref, atol=2e-3)
+    # both kinds occur: one sheet (near 0) and two (over the cut)
+    from topoest_cl.surface import SHEET_VARIATION
+
+    assert (ref < 0.01).sum() > 1000 and (ref > SHEET_VARIATION).sum() > 100
+
+
+def test_local_normals_keep_to_one_sheet():
+    """A thin plate sampled not much finer than it is thick: PCA normals
+    whose 16 neighbours reach the other side tilt; those points take the
+    normal of their 8 nearest (one side), so fewer are tilted.  A crease's
+    normals (the rim, the fandisk) stay as they were where the new one
+    would agree with the neighbours less."""
+    from scipy.spatial import cKDTree
+
+    from topoest_cl.surface import local_normals
+
+    p = shapes.thin_plate(5000, size=20.0)  # median spacing 0.65, as 120,000 on 100 x 100
+    nrm = point_normals(p)
+    _, nb = cKDTree(p).query(p, 17)
+    nb = nb[:, 1:]
+    out = local_normals(p, nrm, nb)
+    sheet = (np.abs(np.abs(p[:, 2]) - 0.5) < 1e-9) & (np.abs(p[:, :2]).max(axis=1) < 8.0)
+    tilted = lambda n: int((np.abs(n[sheet, 2]) < np.cos(np.radians(30))).sum())  # noqa: E731
+    assert tilted(nrm) >= 50 and tilted(out) <= tilted(nrm) // 5  # measured 111 -> 10
+    np.testing.assert_allclose(np.linalg.norm(out, axis=1), 1.0, atol=1e-9)
+    # the fandisk's creases: nothing changes
+    v = io.read_points(data_file("fandisk.obj"))
+    fn = point_normals(v)
+    _, fnb = cKDTree(v).query(v, 17)
+    np.testing.assert_array_equal(local_normals(v, fn, fnb[:, 1:]), fn)
+
+
 def test_graph_edge_kernel_matches_numpy_reference(cl_device):
     """On a thin plate (edges across it are cut) with stray points above it
     (edges to them bridge a gap and are cut), far from the origin (the

@@ -65,6 +65,8 @@ LOCAL_SIZE = {
     ("fold_any", "gpu"): 64,
     ("rest_lengths", "cpu"): 64,
     ("rest_lengths", "gpu"): 64,
+    ("sheet_variation", "cpu"): 64,
+    ("sheet_variation", "gpu"): 64,
 }
 
 #: Points handled by one work-item of the assignment kernel (float16 lanes).

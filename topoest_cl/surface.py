@@ -64,6 +64,88 @@ class Surface:
         raise NotImplementedError
 
 
+#: A neighbourhood whose smallest PCA eigenvalue is over this share of their
+#: sum (surface variation) is not one sheet: a thin part's two sides, a
+#: crease, a corner.  Flat and smoothly curved data sit near 0 (a
+#: 100 x 100 x 1 plate at 160,000 points: median 0, 99th percentile 0.12;
+#: points whose 16 neighbours reach both of its sides: median 0.19).
+SHEET_VARIATION = 0.1
+#: ... and such a point takes the normal of its own few nearest neighbours.
+SHEET_K = 8
+
+
+def sheet_variation(points: np.ndarray, nb: np.ndarray, device: "_device.Device | str | None" = None) -> np.ndarray:
+    """:func:`sheet_variation_reference` on OpenCL (``kernels/sheet.cl``,
+    float32, centred): ``(n,)``.  Bunny, 36,000 points: about 30 ms in
+    NumPy, a few on the device."""
+    from . import device as _device
+
+    dev = _device.get_device(device)
+    n, k = nb.shape
+    if n == 0 or k == 0:
+        return np.zeros(n)
+    f4 = np.zeros((n, 4), np.float32)
+    f4[:, :3] = points - points.mean(axis=0)
+    ls = dev.local_size("sheet_variation")
+    out = dev.empty(4 * n)
+    dev.run(dev.kernel("sheet", "sheet_variation"), "sheet_variation", -(-n // ls) * ls, dev.to_device(f4),
+            dev.to_device(np.ascontiguousarray(nb, np.int32)), np.int32(n), np.int32(k), out)
+    return dev.read(out, np.empty(n, np.float32)).astype(np.float64)
+
+
+def sheet_variation_reference(p: np.ndarray, nb: np.ndarray) -> np.ndarray:
+    """Per row of ``nb (r, m)``: the smallest eigenvalue of the neighbours'
+    covariance over the sum of all three ``(r,)`` (closed form for a
+    symmetric 3 x 3: bunny, 36,000 points, 3x faster than eigvalsh)."""
+    x, y, z = (p[:, d][nb] for d in range(3))
+    x = x - x.mean(axis=1, keepdims=True)
+    y = y - y.mean(axis=1, keepdims=True)
+    z = z - z.mean(axis=1, keepdims=True)
+    a00, a11, a22 = (x * x).sum(1), (y * y).sum(1), (z * z).sum(1)
+    a01, a02, a12 = (x * y).sum(1), (x * z).sum(1), (y * z).sum(1)
+    q = (a00 + a11 + a22) / 3.0
+    b00, b11, b22 = a00 - q, a11 - q, a22 - q
+    p2 = b00 * b00 + b11 * b11 + b22 * b22 + 2.0 * (a01 * a01 + a02 * a02 + a12 * a12)
+    pp = np.sqrt(p2 / 6.0)
+    safe = np.maximum(pp, 1e-300)
+    det = (b00 * (b11 * b22 - a12 * a12) - a01 * (a01 * b22 - a12 * a02) + a02 * (a01 * a12 - b11 * a02)) / safe**3
+    phi = np.arccos(np.clip(0.5 * det, -1.0, 1.0)) / 3.0
+    smallest = np.where(pp > 0, q + 2.0 * pp * np.cos(phi + 2.0 * np.pi / 3.0), q)
+    return np.maximum(smallest, 0.0) / np.maximum(3.0 * q, 1e-300)
+
+
+def local_normals(points: np.ndarray, normals: np.ndarray, nb: np.ndarray, variation: float = SHEET_VARIATION, k: int = SHEET_K,
+                  device: "_device.Device | str | None" = None) -> np.ndarray:
+    """Unit normals ``(n, 3)``: where the ``nb (n, m)`` neighbours (sorted by
+    distance) of a point are not one sheet (surface variation over
+    ``variation``), the PCA normal of the point and its ``k`` nearest
+    instead.  Where the sampling is not much finer than a thin part, the
+    16 nearest reach its other side and the PCA normal tilts, up to lying in
+    the part's plane; then the graph keeps edges across it (a 100 x 100 x 1
+    plate at 160,000 points: 240 normals over 30 degrees off, away from the
+    rim, 13 after this; 3 of 12 random K and seeds came out of a wrong
+    genus, none after; at 120,000 points 12 of 12, 1 after)."""
+    p = np.asarray(points, np.float64)
+    out = np.asarray(normals, np.float64)
+    hi = np.flatnonzero(sheet_variation(p, nb, device) > variation)
+    if hi.size == 0:
+        return out
+    near = np.concatenate([hi[:, None], nb[hi, : min(k, nb.shape[1])]], axis=1)
+    q = p[near]
+    q -= q.mean(axis=1, keepdims=True)
+    new = np.linalg.eigh(np.einsum("nki,nkj->nij", q, q))[1][:, :, 0]
+    # kept where it agrees with the neighbours' normals better than the old
+    # one: beside a thin part's other side they are one sheet's (the old
+    # normal tilts away from them all), at a crease two sheets' (the old
+    # normal, halfway, sits 45 degrees from both; the new one, one side's,
+    # would stand across the other: fandisk, 14 normals oriented wrong)
+    nn = out[nb[hi]]
+    better = np.abs(np.einsum("nkj,nj->nk", nn, new)).mean(axis=1) > np.abs(np.einsum("nkj,nj->nk", nn, out[hi])).mean(axis=1) + 0.1
+    out = out.copy()
+    out[hi[better]] = new[better]
+    return out
+
+
 def repair_normals(normals: np.ndarray, nb: np.ndarray, agree: float = 0.7, share: float = 0.75, consistent: float = 0.9) -> np.ndarray:
     """Unit normals ``(n, 3)`` with the outliers replaced: a normal more than
     45 degrees (``|cos| < agree``) from ``share`` of its neighbours' ``nb (n,
@@ -221,7 +303,7 @@ class PointSurface(Surface):
         # local sample spacing (n,): the rows come sorted, so the median is the middle
         m = dist.shape[1]
         self.spacing = dist[:, m // 2] if m % 2 else 0.5 * (dist[:, m // 2 - 1] + dist[:, m // 2])
-        self.normals = repair_normals(self.normals, nb)
+        self.normals = repair_normals(local_normals(self.points, self.normals, nb, SHEET_VARIATION, SHEET_K, device=device), nb)
         # an edge that runs along both normals crosses a thin part; one much
         # longer than both ends' spacing bridges a gap (kernels/graph_edges.cl)
         ok = graph_edges(self.points, self.normals, nb, dist, self.spacing, tangent_cut, length_cut, device)
