@@ -416,6 +416,13 @@ def test_side_repair_puts_nodes_back_on_their_side():
     assert np.linalg.norm(got[pick, :2] - x[pick, :2], axis=1).max() < 1.0
     rest_ = np.setdiff1d(np.arange(len(x)), pick)
     np.testing.assert_array_equal(got[rest_], bad[rest_])
+    # inside the adaptation too (which centres the mesh: here far from the
+    # origin), the nodes end on the top
+    shift = np.array([1e3, -400.0, 250.0])
+    surf_far = PointSurface(pts + shift, point_normals(pts))
+    a = adapt(bad + shift, f, surf_far, iterations=10, side_repair=True)
+    assert a.side_moved == 5 and (a.vertices[pick, 2] - shift[2] > 0.45).all()
+    assert adapt(bad + shift, f, surf_far, iterations=10).side_moved == 0
 
 
 def test_kernel_and_reference_runs_agree(fan_mesh):

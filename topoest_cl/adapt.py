@@ -965,7 +965,9 @@ def adapt(
     side_moved = side_turned = 0
     if side_repair and not is_mesh and hasattr(surface, "oriented_normals") and hasattr(surface, "tree") and iterations:
         x_fan = x
-        x, side_moved = _side_repair(x, f, indptr, nbr, surface, hint, rounds=SIDE_ROUNDS)
+        # (x is centred here, the samples are not)
+        xs, side_moved = _side_repair(x + centre, f, indptr, nbr, surface, hint, rounds=SIDE_ROUNDS)
+        x = xs - centre
         if side_moved:
             x, nrm = project(x, True)
             # the faces it turned over count as unfolded

@@ -321,7 +321,7 @@ def _mesh_refined(prep: _Prepared, part, k: int, **kw) -> TopologyResult:
     the fewest faces against is returned where it has at most
     :data:`FOLD_GAIN` of the first one's, else the first.  ``stats["faces_against"]``
     counts those left, ``stats["fold_rounds"]`` the rounds run."""
-    from .adapt import adapt, side_repair
+    from .adapt import adapt
     from .partition import refine
 
     kw0 = {"device": kw["device"], "seed": kw["seed"]}
@@ -339,7 +339,7 @@ def _mesh_refined(prep: _Prepared, part, k: int, **kw) -> TopologyResult:
     for attempt in range(FOLD_ROUNDS + 1):
         t0 = time.perf_counter()
         ad = adapt(res.initial_vertices, res.faces, prep.surface, iterations=iters, m=m, gamma=gamma, c=c, dt=dt, device=kw["device"])
-        if ad.against.any() and side_repair(res.initial_vertices, res.faces, prep.surface)[1]:
+        if ad.against.any() and _side_repair_near(res, ad.against, prep.surface):
             # a thin part's far-side vertices projected onto its near side
             # (patches wrapping a 100 x 100 x 1 plate's rim: K = 400, seed
             # 2, 3 faces turned over, none with them put back); kept only
@@ -403,6 +403,23 @@ def _mesh_refined(prep: _Prepared, part, k: int, **kw) -> TopologyResult:
     res.stats["faces_against"] = n_against
     res.angle_histograms["after"] = angle_histogram(ad.vertices, res.faces)
     return _finish(res, coarse, refined, t_refine)
+
+
+def _side_repair_near(res: TopologyResult, against: np.ndarray, surface: Surface) -> bool:
+    """Whether :func:`adapt.side_repair` would move a vertex of the fan mesh
+    within one ring of the faces left ``against (T,) bool`` (elsewhere it
+    cannot turn them: bunny points, K = 101, 2 nodes moved away from 8 such
+    faces, and a whole adaptation for nothing)."""
+    from .adapt import side_repair
+
+    moved_x, moved = side_repair(res.initial_vertices, res.faces, surface)
+    if not moved:
+        return False
+    f = res.faces
+    near = np.zeros(len(moved_x), bool)
+    near[f[against].reshape(-1)] = True
+    near[f[near[f].any(axis=1)].reshape(-1)] = True
+    return bool((near & (moved_x != res.initial_vertices).any(axis=1)).any())
 
 
 def _shape(res: TopologyResult) -> tuple[int, int, int]:
