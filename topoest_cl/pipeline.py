@@ -406,10 +406,11 @@ def _mesh_refined(prep: _Prepared, part, k: int, **kw) -> TopologyResult:
 
 
 def _side_repair_near(res: TopologyResult, against: np.ndarray, surface: Surface) -> bool:
-    """Whether :func:`adapt.side_repair` would move a vertex of the fan mesh
-    within one ring of the faces left ``against (T,) bool`` (elsewhere it
-    cannot turn them: bunny points, K = 101, 2 nodes moved away from 8 such
-    faces, and a whole adaptation for nothing)."""
+    """Whether :func:`adapt.side_repair` would move a vertex of one of the
+    faces left ``against (T,) bool`` (a thin plate's: 3 such faces, each
+    with a vertex moved; elsewhere it did not turn them: bunny points, K =
+    101, 2 nodes moved beside 8 such faces, and a whole adaptation for
+    nothing, 0.1 s)."""
     from .adapt import side_repair
 
     moved_x, moved = side_repair(res.initial_vertices, res.faces, surface)
@@ -418,7 +419,6 @@ def _side_repair_near(res: TopologyResult, against: np.ndarray, surface: Surface
     f = res.faces
     near = np.zeros(len(moved_x), bool)
     near[f[against].reshape(-1)] = True
-    near[f[near[f].any(axis=1)].reshape(-1)] = True
     return bool((near & (moved_x != res.initial_vertices).any(axis=1)).any())
 
 
