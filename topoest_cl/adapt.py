@@ -295,7 +295,10 @@ def _side_repair(x, f, indptr, nbr, surface, hint, rounds: int = SIDE_ROUNDS, k:
     (V,)`` (oriented along the data, each region's sign by the vote of its
     nodes, as :func:`_data_side`), by over 120 degrees, the node moves to
     the nearest sample within its mean edge whose normal agrees with the
-    mesh's by under 60 degrees.  Such a node is a vertex of the far side
+    mesh's by under 60 degrees, straight across the part (within about 45
+    degrees of the data's normal, :data:`ACROSS`) and more than two sample
+    spacings away; only where most of its neighbours are on that side (not
+    a fold of the mesh on one side).  Such a node is a vertex of the far side
     projected onto the near one: on a 100 x 100 x 1 plate patches wrap the
     rim, and their centroids and junctions lie inside the plate, as near to
     one side as to the other.  Returns positions (on the samples, for the
@@ -348,13 +351,19 @@ def _side_repair(x, f, indptr, nbr, surface, hint, rounds: int = SIDE_ROUNDS, k:
     return x, moved
 
 
+def _side_repairable(surface) -> bool:
+    """A point-cloud surface with oriented normals and a KD-tree (what
+    :func:`_side_repair` reads)."""
+    return not getattr(surface, "is_mesh", False) and hasattr(surface, "oriented_normals") and hasattr(surface, "tree")
+
+
 def side_repair(vertices: np.ndarray, faces: np.ndarray, surface) -> tuple[np.ndarray, int]:
     """:func:`_side_repair` on a mesh (vertices ``(V, 3)``, faces ``(T, 3)``)
     on a point-cloud ``surface``: the vertices put on their side of thin
     parts (on samples) and how many moved; 0 on any other surface."""
     x = np.asarray(vertices, np.float64)
     f = np.asarray(faces, np.int64)
-    if getattr(surface, "is_mesh", False) or not hasattr(surface, "oriented_normals") or not hasattr(surface, "tree") or len(f) == 0:
+    if not _side_repairable(surface) or len(f) == 0:
         return x, 0
     e, _, _ = edges_of(f)
     indptr, nbr, _ = csr_adjacency(len(x), e, np.zeros(len(e)))
@@ -963,7 +972,7 @@ def adapt(
     _, nrm = project(x, True)
     is_mesh = getattr(surface, "is_mesh", False)
     side_moved = side_turned = 0
-    if side_repair and not is_mesh and hasattr(surface, "oriented_normals") and hasattr(surface, "tree") and iterations:
+    if side_repair and _side_repairable(surface) and iterations:
         x_fan = x
         # (x is centred here, the samples are not)
         xs, side_moved = _side_repair(x + centre, f, indptr, nbr, surface, hint, rounds=SIDE_ROUNDS)
