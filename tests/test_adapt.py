@@ -542,7 +542,7 @@ def test_bunny_k800_quality_improves_and_error_stays(bunny_points, seed):
 
 @pytest.mark.parametrize(
     "name,k,seed",
-    [("rocker-arm.obj", 200, 0), ("rocker-arm.obj", 800, 0), ("rocker-arm.obj", 1000, 0), ("rocker-arm.obj", 1000, 1),
+    [("rocker-arm.obj", 50, 0), ("rocker-arm.obj", 50, 4), ("rocker-arm.obj", 200, 0), ("rocker-arm.obj", 800, 0), ("rocker-arm.obj", 1000, 0), ("rocker-arm.obj", 1000, 1),
      ("fandisk.obj", 400, 0), ("fandisk.obj", 400, 2), ("fandisk.obj", 400, 3), ("stanford-bunny.obj", 800, 0),
      ("stanford-bunny.obj", 100, 0), ("stanford-bunny.obj", 100, 3), ("stanford-bunny.obj", 200, 4)],
 )
@@ -560,7 +560,10 @@ def test_no_face_points_against_the_surface(name, k, seed, mode):
     and 200, where patches wrap an ear thinner than they are, 3 to 27
     faces stayed turned over (points and mesh, seeds 0-4) until the
     patches round them were refined after the adaptation (at K = 100 and
-    200, seeds 0-4, and 400, 800: none left)."""
+    200, seeds 0-4, and 400, 800: none left).  The rocker arm at K = 50:
+    seed 4's points lost the handle and kept a face turned over; seed 0's
+    mesh kept 2, as the one fold round that turned them all lost the
+    handle; both are held to the reference's shape now (0 left)."""
     from topoest_cl.normals import mesh_normals
     from topoest_cl.surface import MeshSurface
 
@@ -577,8 +580,10 @@ def test_no_face_points_against_the_surface(name, k, seed, mode):
     # at centroids only: a coarse face across a sharp crease or a thin rim may
     # read the far side (measured: up to 7 of 1,200 on the rocker arm at K = 200;
     # on the bunny at K = 100 and 200, faces wider than its ears are thick, up
-    # to 1.9 %, seeds 0-4)
-    assert (d[0] < 0).mean() < (0.025 if k <= 200 and name == "stanford-bunny.obj" else 0.01)
+    # to 1.9 %, seeds 0-4; on the rocker arm at K = 50, 330-560 faces each
+    # about as wide as its rims and bosses, 1.5-3.8 %)
+    bound = 0.045 if k <= 50 else 0.025 if k <= 200 and name == "stanford-bunny.obj" else 0.01
+    assert (d[0] < 0).mean() < bound
 
 
 def test_fold_rounds_refine_the_patches_round_the_ears(bunny_points, monkeypatch):

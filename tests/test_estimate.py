@@ -592,6 +592,60 @@ def test_rocker_arm_points_closed_at_ten_points_per_patch(k, seed):
     assert r.stats["isolated_patches"] == 0
 
 
+@pytest.mark.parametrize("mode, k, seed", [
+    ("points", 50, 4), ("points", 50, 5), ("points", 60, 0), ("points", 60, 6), ("points", 70, 3),
+    ("mesh", 50, 9), ("mesh", 60, 3), ("mesh", 60, 6), ("mesh", 60, 7),
+])
+def test_rocker_arm_keeps_its_handle_at_coarse_resolutions(mode, k, seed):
+    """At K = 50-70 a patch of the rocker arm is wider than the bridge over its
+    hole: at these seeds the dual lost the handle (genus 0) or opened a
+    border (the 60/6 cases), although every local check passed.  The mesh
+    is now held to the shape of a reference (the input mesh's own; for
+    points the dual of the partition with every patch split twice), and
+    the patches farthest from their points are split until it is met."""
+    v, f = io.read_mesh(data_file("rocker-arm.obj"))
+    r = estimate((v, f) if mode == "mesh" else v, k, seed=seed, adapt_iterations=0)
+    assert_cts(r, genus=1, loops=0)
+    assert r.stats["reference_genus"] == 1
+    assert 1 <= r.stats["shape_rounds"] <= 3
+    assert r.stats["patches_refined"] > 0 and r.timings["reference"] > 0
+
+
+def test_a_mesh_of_the_reference_shape_is_left_as_it_is():
+    """Where the mesh already has the reference's shape no round runs and
+    the result is the plain pipeline's: the same seeds at K = 50 meshed the
+    handle before the shape check."""
+    import topoest_cl.pipeline as P
+
+    v = io.read_points(data_file("rocker-arm.obj"))
+    r = estimate(v, 50, seed=3, adapt_iterations=0)
+    assert (r.stats["reference_genus"], r.stats["shape_rounds"]) == (1, 0)
+    assert_cts(r, genus=1, loops=0)
+    # no reference where 2 K patches would be too small (10,044 points)
+    prep = P._prepare(v, [300])
+    from topoest_cl.partition import partition
+
+    part = partition(prep.surface.points, 300)
+    assert P._reference_shape(prep, part, 300, device=None, seed=0)[0] is None
+    assert r.stats["reference_genus"] == 1
+    r800 = estimate(v, 800, adapt_iterations=0)
+    assert (r800.stats["reference_genus"], r800.stats["shape_rounds"]) == (-1, 0)
+
+
+def test_shape_rounds_give_up_on_an_unreachable_reference(monkeypatch):
+    """A reference the refinement cannot meet (here a false genus 2 for the
+    rocker arm) costs :data:`SHAPE_ROUNDS` rounds and leaves the first mesh."""
+    import topoest_cl.pipeline as P
+
+    v = io.read_points(data_file("rocker-arm.obj"))
+    plain = estimate(v, 50, seed=3, adapt_iterations=0)
+    monkeypatch.setattr(P, "_reference_shape", lambda *a, **kw: ((2, True), 0.0))
+    r = estimate(v, 50, seed=3, adapt_iterations=0)
+    assert r.stats["shape_rounds"] == P.SHAPE_ROUNDS and r.stats["reference_genus"] == 2
+    np.testing.assert_array_equal(r.faces, plain.faces)
+    np.testing.assert_array_equal(r.vertices, plain.vertices)
+
+
 def test_thin_parts_narrower_than_a_patch_are_refined_not_dropped():
     """At K = 200 the bunny's ears are narrower than a patch: the patches there
     got no junction and the ears were cut off (19 % of the diagonal from the

@@ -7,7 +7,7 @@ import pytest
 
 from conftest import data_file
 from topoest_cl import io
-from topoest_cl.topology import analyse, orient_faces
+from topoest_cl.topology import analyse, orient_faces, surface_shape
 
 TETRA_V = np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0], [0, 0, 1]], float)
 TETRA_F = np.array([[0, 2, 1], [0, 1, 3], [0, 3, 2], [1, 2, 3]])
@@ -50,6 +50,23 @@ def test_reference_meshes(name, genus, loops):
     t = analyse(v, o)
     assert t.oriented and t.genus == genus and t.boundary_loops == loops and t.components == 1
     assert t.non_manifold_edges == 0 and t.non_manifold_vertices == 0
+
+
+@pytest.mark.parametrize("name", ["rocker-arm.obj", "fandisk.obj", "stanford-bunny.obj"])
+def test_surface_shape_agrees_with_the_full_count(name):
+    v, f = io.read_mesh(data_file(name))
+    t = analyse(v, f)
+    assert surface_shape(f) == (t.genus, t.boundary_loops, t.components)
+    # a disk beside it: loops and components add up; unreferenced vertices do not count
+    g = np.r_[f, TETRA_F[1:] + len(v) + 5]
+    assert surface_shape(g) == (t.genus, t.boundary_loops + 1, t.components + 1)
+
+
+def test_surface_shape_of_small_cases():
+    assert surface_shape(TETRA_F) == (0, 0, 1)
+    assert surface_shape(TETRA_F[1:]) == (0, 1, 1)  # a disk
+    assert surface_shape(np.r_[TETRA_F, [[0, 1, 4]]]) is None  # edge 0-1 in three faces
+    assert surface_shape(np.zeros((0, 3), np.int64)) == (0, 0, 0)
 
 
 def test_moebius_strip_is_not_orientable():

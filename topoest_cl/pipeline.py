@@ -18,7 +18,7 @@ from .metrics import HAUSDORFF_SAMPLES
 from .report import ANGLE_BINS, angle_histogram, quality
 from .subcluster import subcluster
 from .surface import MeshSurface, PointSurface, Surface, subdivide_midpoints
-from .topology import analyse, face_adjacency, orient_faces
+from .topology import analyse, face_adjacency, orient_faces, surface_shape
 from .triangulation import fan_triangulate, patch_polygons
 from .validate import MIN_POINTS_PER_PATCH, as_points, check_k
 
@@ -327,9 +327,16 @@ def _mesh_refined(prep: _Prepared, part, k: int, **kw) -> TopologyResult:
     kw0 = {"device": kw["device"], "seed": kw["seed"]}
     t_all = time.perf_counter()
     res, coarse, part, labels, refined = _topology_rounds(prep, part, k, **kw0)
+    ref, t_ref = _reference_shape(prep, part, k, **kw0)
+    (res, coarse, part, labels, refined), n_shape = _shape_rounds(prep, k, (res, coarse, part, labels, refined), ref, **kw0)
+    shape = {"reference_genus": -1 if ref is None else ref[0], "shape_rounds": n_shape, "reference": t_ref}
+    # a fold round that changes the shape is brought back to the reference's
+    # (the rocker arm mesh, K = 50, seed 0: the third round left no face
+    # turned over but lost the handle)
+    fold_ref = ref if ref is not None and not _shape_differs(res, ref) else None
     iters = int(kw["adapt_iterations"])
     if not iters:
-        return _finish(res, coarse, refined, time.perf_counter() - t_all if refined else None)
+        return _finish(res, coarse, refined, time.perf_counter() - t_all - shape["reference"] if refined else None, shape)
     m, gamma, c, dt = kw["params"]
     # refining round a fold is not to change the genus or the openings
     shape0 = _shape(res)
@@ -371,6 +378,8 @@ def _mesh_refined(prep: _Prepared, part, k: int, **kw) -> TopologyResult:
         try:
             part = refine(prep.surface.points, part, fold_patches, seed=kw["seed"], device=kw["device"])
             res, coarse, part, labels, more = _topology_rounds(prep, part, k, first=False, **kw0)
+            (res, coarse, part, labels, more), n_shape = _shape_rounds(prep, k, (res, coarse, part, labels, more), fold_ref, **kw0)
+            shape["shape_rounds"] += n_shape
         except RuntimeError:
             # no polyhedral model from the finer patches (a 100 x 100 x 1
             # plate's rim at K = 100-800, where faces near the rim run
@@ -387,7 +396,7 @@ def _mesh_refined(prep: _Prepared, part, k: int, **kw) -> TopologyResult:
         # ears at K = 50-800 came down to 0 in 1-5 rounds, up and down)
         best = first
     n_against, res, ad, t_adapt, coarse, refined = best
-    t_refine = time.perf_counter() - t_all - t_adapt if refined else None
+    t_refine = time.perf_counter() - t_all - t_adapt - shape["reference"] if refined else None
     res.stats["fold_rounds"] = fold_rounds
     res.stats["fold_round_failed"] = int(fold_failed)
     res.timings["adapt"] = t_adapt
@@ -402,7 +411,7 @@ def _mesh_refined(prep: _Prepared, part, k: int, **kw) -> TopologyResult:
     res.stats["adapt_side_nodes"] = ad.side_moved
     res.stats["faces_against"] = n_against
     res.angle_histograms["after"] = angle_histogram(ad.vertices, res.faces)
-    return _finish(res, coarse, refined, t_refine)
+    return _finish(res, coarse, refined, t_refine, shape)
 
 
 def _side_repair_near(res: TopologyResult, against: np.ndarray, surface: Surface) -> bool:
@@ -427,10 +436,14 @@ def _shape(res: TopologyResult) -> tuple[int, int, int]:
     return tuple(int(res.stats[key]) for key in ("genus", "boundary_loops", "components"))
 
 
-def _finish(res: TopologyResult, coarse: np.ndarray, refined: int, t_refine: float | None) -> TopologyResult:
+def _finish(res: TopologyResult, coarse: np.ndarray, refined: int, t_refine: float | None, shape: dict) -> TopologyResult:
     """The refinement's stats and time (``t_refine``: all rounds in full, the
-    stage timings being the kept round's; None where none ran) and the total."""
+    stage timings being the kept round's; None where none ran), the shape
+    check's (:func:`_shape_rounds`) and the total."""
     res.stats["patches_refined"] = refined
+    res.stats["reference_genus"] = shape["reference_genus"]
+    res.stats["shape_rounds"] = shape["shape_rounds"]
+    res.timings["reference"] = shape["reference"]
     res.stats["coarse_patches_left"] = int(coarse.size)
     if t_refine is not None:
         res.timings["refine"] = t_refine
@@ -478,15 +491,102 @@ def _topology_rounds(prep: _Prepared, part, k: int, *, device, seed: int, first:
     return res, coarse, part, labels, refined
 
 
+#: Rounds of refinement where the mesh's genus differs from the
+#: reference's (or a closed reference's mesh has a border).
+SHAPE_ROUNDS = 3
+#: Share of the partition's patches split per shape round: those with the
+#: input point farthest from the mesh (the rocker arm points at K = 50-70,
+#: a handle lost at 5 of 30 seeds: all regained in 1-2 rounds).
+SHAPE_SPLIT_SHARE = 0.2
+#: A point cloud's reference shape is the dual's of its partition with
+#: every patch split in two, REF_DOUBLINGS times (refined by REF_LLOYD Lloyd
+#: passes each), where that leaves REF_POINTS_PER_PATCH points a patch; none
+#: where even one split does not.
+REF_DOUBLINGS = 2
+REF_LLOYD = 3
+REF_POINTS_PER_PATCH = 25
+
+
+def _reference_shape(prep: _Prepared, part, k: int, *, device, seed: int) -> tuple[tuple[int, bool] | None, float]:
+    """The genus and closedness the mesh at ``k`` is to have, and the seconds
+    it took: an input mesh's own (where it has a genus); for a point cloud
+    the dual's of ``part`` with every patch split in two, twice (a patch half
+    as wide keeps handles and thin parts that large ones lose: the rocker arm
+    points, genus 1 so at K = 50-70 and every one of 10 seeds, where K
+    itself lost it at 5 of 30), once where 4 ``k`` patches would have under
+    :data:`REF_POINTS_PER_PATCH` points; None where 2 ``k`` would too."""
+    from .partition import refine
+
+    t0 = time.perf_counter()
+    surface = prep.surface
+    if surface.is_mesh:
+        shape = surface_shape(surface.faces)
+        if shape is None or shape[0] < 0:
+            return None, time.perf_counter() - t0
+        return (shape[0], shape[1] == 0), time.perf_counter() - t0
+    n = surface.points.shape[0]
+    doublings = next((d for d in range(REF_DOUBLINGS, 0, -1) if (2**d) * part.k * REF_POINTS_PER_PATCH <= n), 0)
+    if not doublings:
+        return None, time.perf_counter() - t0
+    fine = part
+    for _ in range(doublings):
+        fine = refine(surface.points, fine, np.arange(fine.k), seed=seed, device=device, max_iter=REF_LLOYD)
+    labels, _, kk, _, _, _, dual = _dual_stage(prep, fine, fine.k, {})
+    shape = surface_shape(dual.faces) if len(dual.faces) else None
+    if shape is None or shape[0] < 0:
+        return None, time.perf_counter() - t0
+    return (shape[0], shape[1] == 0), time.perf_counter() - t0
+
+
+def _shape_differs(res: TopologyResult, ref: tuple[int, bool]) -> bool:
+    """Whether ``res`` has another genus than ``ref`` (genus, closed), or a
+    border where ``ref`` is closed (a coarse mesh may close small openings
+    that a finer one keeps, never open a closed surface)."""
+    genus, closed = ref
+    return int(res.stats["genus"]) != genus or (closed and int(res.stats["boundary_loops"]) > 0)
+
+
+def _shape_rounds(prep: _Prepared, k: int, rounds: tuple, ref: tuple[int, bool] | None, *, device, seed: int) -> tuple[tuple, int]:
+    """``rounds`` (:func:`_topology_rounds`' result) as it is where its mesh
+    has the shape ``ref`` (:func:`_reference_shape`; None: any); else, at
+    most :data:`SHAPE_ROUNDS` times, the :data:`SHAPE_SPLIT_SHARE` of
+    partition patches with the farthest input point from the fan mesh are
+    split in two and the topology run again, until the shape is ``ref``'s;
+    the first such result is returned, or the given one where none is; and
+    the number of rounds run."""
+    from .metrics import point_to_mesh
+    from .partition import refine
+
+    if ref is None or not _shape_differs(rounds[0], ref):
+        return rounds, 0
+    sp = prep.surface.points
+    cur = rounds
+    refined = rounds[4]
+    n_round = 0
+    for n_round in range(1, SHAPE_ROUNDS + 1):
+        r, _, part, _, _ = cur
+        far = np.zeros(part.k)
+        np.maximum.at(far, part.labels, np.abs(point_to_mesh(sp, r.initial_vertices, r.faces)))
+        split = np.argsort(-far, kind="stable")[: max(1, int(SHAPE_SPLIT_SHARE * part.k))]
+        try:
+            part = refine(sp, part, split, seed=seed, device=device)
+            res2, coarse2, part2, labels2, more = _topology_rounds(prep, part, k, first=False, device=device, seed=seed)
+        except RuntimeError:
+            break
+        refined += int(split.size) + more
+        cur = (res2, coarse2, part2, labels2, refined)
+        if not _shape_differs(res2, ref):
+            return cur, n_round
+    return rounds, n_round
+
+
 def _input_genus(surface: Surface) -> int | None:
     """The genus of an input mesh (None for a point cloud, or where the
     input mesh is not a manifold with a genus)."""
     if not surface.is_mesh:
         return None
-    t = analyse(surface.points, surface.faces)
-    if t.non_manifold_edges or t.non_manifold_vertices or t.genus < 0:
-        return None
-    return int(t.genus)
+    shape = surface_shape(surface.faces)
+    return None if shape is None or shape[0] < 0 else shape[0]
 
 
 #: A patch with at least this share of its points on a border of the data
@@ -563,24 +663,13 @@ def _coarse_patches(part_labels: np.ndarray, sub_labels: np.ndarray, kept: np.nd
     return np.flatnonzero(nb)
 
 
-def _mesh(
-    prep: _Prepared,
-    part,
-    k: int,
-    *,
-    device,
-    seed: int,
-    refine_openings: bool = True,
-) -> tuple[TopologyResult, np.ndarray, np.ndarray]:
-    """Stages after the partition: subclusters, PAT, dual, fan mesh (adaptation
-    is :func:`_mesh_refined`'s, once on the final mesh); also the partition
-    patches :func:`_coarse_patches` finds too coarse, and the surface
-    points' patches ``(n,)`` (-1: none)."""
-    timings = dict(prep.timings)
+def _dual_stage(prep: _Prepared, part, k: int, timings: dict[str, float]) -> tuple:
+    """Subclusters, PAT and dual of a partition (stage times into
+    ``timings``): the surface points' patches ``(n,)``, the subclustering's
+    counts, the patch count, centroids ``(K', 3)``, adjacent pairs and their
+    support, and the dual."""
     surface = prep.surface
     sp = surface.points
-    timings["partition"] = part.timings["total"]
-
     t0 = time.perf_counter()
     labels, sub = subcluster(part.labels, surface.edges, min_size=max(4, int(0.25 * sp.shape[0] / k)))
     kk = int(labels.max()) + 1
@@ -598,6 +687,27 @@ def _mesh(
     # samples give false border points): its holes are judged by their fill
     dual = build_dual(cents, pnormals, pairs, sp, labels, tree=getattr(surface, "tree", None), border=surface.border if surface.is_mesh else None, strip_border=None if surface.is_mesh else surface.border)
     timings["polyhedron"] = time.perf_counter() - t0
+    return labels, sub, kk, cents, pairs, support, dual
+
+
+def _mesh(
+    prep: _Prepared,
+    part,
+    k: int,
+    *,
+    device,
+    seed: int,
+    refine_openings: bool = True,
+) -> tuple[TopologyResult, np.ndarray, np.ndarray]:
+    """Stages after the partition: subclusters, PAT, dual, fan mesh (adaptation
+    is :func:`_mesh_refined`'s, once on the final mesh); also the partition
+    patches :func:`_coarse_patches` finds too coarse, and the surface
+    points' patches ``(n,)`` (-1: none)."""
+    timings = dict(prep.timings)
+    surface = prep.surface
+    sp = surface.points
+    timings["partition"] = part.timings["total"]
+    labels, sub, kk, cents, pairs, support, dual = _dual_stage(prep, part, k, timings)
 
     t0 = time.perf_counter()
     df = dual.faces
