@@ -520,7 +520,7 @@ def _reference_shape(prep: _Prepared, part, k: int, *, device, seed: int) -> tup
     t0 = time.perf_counter()
     surface = prep.surface
     if surface.is_mesh:
-        shape = surface_shape(surface.faces)
+        shape = surface.shape
         if shape is None or shape[0] < 0:
             return None, time.perf_counter() - t0
         return (shape[0], shape[1] == 0), time.perf_counter() - t0
@@ -585,7 +585,7 @@ def _input_genus(surface: Surface) -> int | None:
     input mesh is not a manifold with a genus)."""
     if not surface.is_mesh:
         return None
-    shape = surface_shape(surface.faces)
+    shape = surface.shape
     return None if shape is None or shape[0] < 0 else shape[0]
 
 

@@ -564,8 +564,20 @@ class MeshSurface(Surface):
         self.edges = e
         self._on_border = np.zeros(self.points.shape[0], bool)
         self._on_border[e[c == 1].reshape(-1)] = True
+        self._edge_faces = c
         self._scene = None
         self._triangles: tuple | None = None
+        self._shape: tuple | None = None
+
+    @property
+    def shape(self) -> tuple[int, int, int] | None:
+        """Genus, boundary loops and components of the input mesh (None where
+        an edge has more than two faces), counted once."""
+        from .topology import surface_shape
+
+        if self._shape is None:
+            self._shape = (surface_shape(self.faces, (self.edges, self._edge_faces)),)
+        return self._shape[0]
 
     def border(self, idx: np.ndarray) -> np.ndarray:
         """``(m,) bool``: points ``idx (m,)`` on a border edge of the input mesh."""

@@ -185,16 +185,17 @@ class MeshTopology:
         return out
 
 
-def surface_shape(faces: np.ndarray) -> tuple[int, int, int] | None:
+def surface_shape(faces: np.ndarray, edges: tuple[np.ndarray, np.ndarray] | None = None) -> tuple[int, int, int] | None:
     """Genus (summed over components), boundary loops and components of the
     surface ``faces (F, 3)`` form, from its connectivity alone; None where an
     edge has more than two faces (no genus).  A cheaper part of
     :func:`analyse` (no vertex fans, winding or geometry: 30 ms instead of
-    146 on the 69,451 faces of the bunny)."""
+    146 on the 69,451 faces of the bunny; 9 given its ``edges``, the
+    unique edges ``(E, 2)`` and their face counts ``(E,)`` of :func:`edges_of`)."""
     f = np.asarray(faces, np.int64)
     if f.size == 0:
         return 0, 0, 0
-    e, ec, _ = edges_of(f)
+    e, ec = edges if edges is not None else edges_of(f)[:2]
     if (ec > 2).any():
         return None
     used = unique1d(f)
