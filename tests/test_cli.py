@@ -146,7 +146,7 @@ def test_debug_shows_the_traceback_and_bad_device_is_named(tmp_path):
 def test_bench_scripts_run_on_tiny_inputs(tmp_path):
     bench = Path(__file__).resolve().parents[1] / "bench"
     out = tmp_path
-    for script in ("bench_assign.py", "bench_partition.py", "bench_topology.py", "bench_adapt.py", "bench_multires.py", "table2.py", "scaling.py", "peers.py"):
+    for script in ("bench_assign.py", "bench_partition.py", "bench_topology.py", "bench_adapt.py", "bench_multires.py", "bench_shape.py", "table2.py", "scaling.py", "peers.py"):
         extra = ["--out", str(out)] if script in ("table2.py", "scaling.py", "peers.py") else []
         r = subprocess.run([sys.executable, str(bench / script), "--quick", *extra], capture_output=True, text=True, timeout=600, cwd=bench)
         assert r.returncode == 0, (script, r.stderr[-2000:])
