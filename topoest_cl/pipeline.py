@@ -33,7 +33,9 @@ class TopologyResult:
     ``(n,)`` patch of each input point (-1 for dropped outliers); centroids
     ``(K', 3)`` patch centroids projected onto the surface (vertex ``i`` of
     the mesh is patch i's node: the centroid before adaptation); timings: seconds per stage;
-    stats: counts (V, E, T, genus, boundary loops, patches, junctions...);
+    stats: counts (V, E, T, genus, boundary loops, patches, junctions...;
+    ``reference_genus`` and ``shape_rounds``: the shape check's, see
+    :func:`_shape_rounds`; ``patches_refined``: patches split beyond k);
     initial_vertices: the fan mesh before adaptation (same faces);
     max_displacement ``(iterations,)``: largest node move per adaptation step;
     angle_histograms: ``bins`` (degrees) and counts ``before``/``after``.
