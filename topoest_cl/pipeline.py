@@ -533,7 +533,7 @@ def _reference_shape(prep: _Prepared, part, k: int, *, device, seed: int) -> tup
     fine = part
     for _ in range(doublings):
         fine = refine(surface.points, fine, np.arange(fine.k), seed=seed, device=device, max_iter=REF_LLOYD)
-    labels, _, kk, _, _, _, dual = _dual_stage(prep, fine, fine.k, {})
+    dual = _dual_stage(prep, fine, fine.k, {})[-1]
     shape = surface_shape(dual.faces) if len(dual.faces) else None
     if shape is None or shape[0] < 0:
         return None, time.perf_counter() - t0
