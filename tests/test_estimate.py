@@ -571,6 +571,18 @@ def test_closed_point_clouds_stay_closed_at_every_seed(name, genus):
             assert (r.stats["genus"], r.stats["boundary_loops"]) == (genus, 0), (k, seed)
 
 
+def test_a_hole_of_the_dual_off_the_data_border_is_refined():
+    """Fandisk points, K = 571, seed 74034 (found by random K and seeds): a
+    hole of 5 patches in the dual, none with a point on a border of the
+    data, was neither filled nor judged an opening, and the mesh came out
+    of genus 1 with a border.  Every border loop of the dual is now judged
+    by the data's border, and its patches refined."""
+    v = io.read_points(data_file("fandisk.obj"))
+    r = estimate(v, 571, seed=74034, adapt_iterations=0)
+    assert_cts(r, genus=0, loops=0)
+    assert r.stats["patches_refined"] > 0
+
+
 @pytest.mark.parametrize("k, seed", [(800, 1), (800, 2), (1000, 0)])
 def test_rocker_arm_points_closed_at_ten_points_per_patch(k, seed):
     """At K = 800 (12 points per patch, anisotropic sampling, sharp rims) the

@@ -623,12 +623,13 @@ FALSE_OPENING_SHARE = 0.25
 
 
 def _false_openings(surface: Surface, labels: np.ndarray, dual) -> np.ndarray:
-    """``(K',) bool``: patches on a dual opening that lies off the data's
-    border (:data:`FALSE_OPENING_SHARE`): they are refined."""
-    out = np.zeros(dual.opening.size if dual.opening is not None else 0, bool)
-    if dual.opening is None or not dual.opening.any():
-        return out
-    loops = [np.asarray(lp) for lp in boundary_loops(dual.faces) if dual.opening[np.asarray(lp)].all()]
+    """``(K',) bool``: patches on a border loop of the dual that lies off the
+    data's border (:data:`FALSE_OPENING_SHARE`): they are refined.  Every
+    loop counts, not only those judged openings (fandisk points, K = 571,
+    seed 74034: a hole of 5 patches, none with a point on a border of the
+    data, neither filled nor judged an opening, left genus 1 and a loop)."""
+    out = np.zeros(int(labels.max()) + 1, bool)
+    loops = [np.asarray(lp) for lp in boundary_loops(dual.faces)]
     for lp, share in zip(loops, border_shares(loops, labels, surface.border)):
         if share < FALSE_OPENING_SHARE:
             out[lp] = True
