@@ -544,7 +544,8 @@ def test_bunny_k800_quality_improves_and_error_stays(bunny_points, seed):
     "name,k,seed",
     [("rocker-arm.obj", 50, 0), ("rocker-arm.obj", 50, 4), ("rocker-arm.obj", 200, 0), ("rocker-arm.obj", 800, 0), ("rocker-arm.obj", 1000, 0), ("rocker-arm.obj", 1000, 1),
      ("fandisk.obj", 400, 0), ("fandisk.obj", 400, 2), ("fandisk.obj", 400, 3), ("stanford-bunny.obj", 800, 0),
-     ("stanford-bunny.obj", 100, 0), ("stanford-bunny.obj", 100, 3), ("stanford-bunny.obj", 200, 4)],
+     ("stanford-bunny.obj", 100, 0), ("stanford-bunny.obj", 100, 3), ("stanford-bunny.obj", 200, 4),
+     ("stanford-bunny.obj", 59, 59886), ("stanford-bunny.obj", 164, 61508)],
 )
 @pytest.mark.parametrize("mode", ["points", "mesh"])
 def test_no_face_points_against_the_surface(name, k, seed, mode):
@@ -563,7 +564,11 @@ def test_no_face_points_against_the_surface(name, k, seed, mode):
     200, seeds 0-4, and 400, 800: none left).  The rocker arm at K = 50:
     seed 4's points lost the handle and kept a face turned over; seed 0's
     mesh kept 2, as the one fold round that turned them all lost the
-    handle; both are held to the reference's shape now (0 left)."""
+    handle; both are held to the reference's shape now (0 left).  The
+    bunny at K = 59 (mesh) and 164 (points), random seeds: 5 and 13 faces
+    were left, as the fold round that turned them opened a hole of the
+    bunny's base; a round may now change the loops where the reference has
+    a border."""
     from topoest_cl.normals import mesh_normals
     from topoest_cl.surface import MeshSurface
 

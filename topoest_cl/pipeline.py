@@ -319,7 +319,7 @@ def _mesh_refined(prep: _Prepared, part, k: int, **kw) -> TopologyResult:
     patches larger than it), the patches round them and their neighbours
     are split in two, and the topology and the adaptation run again, at
     most :data:`FOLD_ROUNDS` times (until none is left).  Of the results
-    with the first one's genus, boundary loops and components the one with
+    with the first one's shape (:func:`_same_shape`) the one with
     the fewest faces against is returned where it has at most
     :data:`FOLD_GAIN` of the first one's, else the first.  ``stats["faces_against"]``
     counts those left, ``stats["fold_rounds"]`` the rounds run."""
@@ -340,7 +340,8 @@ def _mesh_refined(prep: _Prepared, part, k: int, **kw) -> TopologyResult:
     if not iters:
         return _finish(res, coarse, refined, time.perf_counter() - t_all - shape["reference"] if refined else None, shape)
     m, gamma, c, dt = kw["params"]
-    # refining round a fold is not to change the genus or the openings
+    # refining round a fold is not to change the genus, nor the openings of
+    # closed data (:func:`_same_shape`)
     shape0 = _shape(res)
     best = first = None
     fold_rounds = 0
@@ -362,7 +363,7 @@ def _mesh_refined(prep: _Prepared, part, k: int, **kw) -> TopologyResult:
                 ad = side
         t_adapt = time.perf_counter() - t0
         n_against = int(ad.against.sum())
-        if best is None or (n_against < best[0] and _shape(res) == shape0):
+        if best is None or (n_against < best[0] and _same_shape(_shape(res), shape0, ref)):
             best = (n_against, res, ad, t_adapt, coarse, refined)
         if first is None:
             first = best
@@ -431,6 +432,17 @@ def _side_repair_near(res: TopologyResult, against: np.ndarray, surface: Surface
     near = np.zeros(len(moved_x), bool)
     near[f[against].reshape(-1)] = True
     return bool((near & (moved_x != res.initial_vertices).any(axis=1)).any())
+
+
+def _same_shape(shape: tuple[int, int, int], shape0: tuple[int, int, int], ref: tuple[int, bool] | None) -> bool:
+    """Whether a fold round's ``shape`` (genus, loops, components) may stand
+    for the first round's ``shape0``: the same, or, where the reference
+    (:func:`_reference_shape`) has a border, the same genus and components
+    with other loops (the bunny, K = 164, seed 61508: the round that left
+    no face of 13 turned over had opened one of its base's holes)."""
+    if shape == shape0:
+        return True
+    return ref is not None and not ref[1] and (shape[0], shape[2]) == (shape0[0], shape0[2])
 
 
 def _shape(res: TopologyResult) -> tuple[int, int, int]:
