@@ -11,6 +11,7 @@ perpendicular projection onto it.
 
 from __future__ import annotations
 
+import functools
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -567,17 +568,14 @@ class MeshSurface(Surface):
         self._edge_faces = c
         self._scene = None
         self._triangles: tuple | None = None
-        self._shape: tuple | None = None
 
-    @property
+    @functools.cached_property
     def shape(self) -> tuple[int, int, int] | None:
         """Genus, boundary loops and components of the input mesh (None where
         an edge has more than two faces), counted once."""
         from .topology import surface_shape
 
-        if self._shape is None:
-            self._shape = (surface_shape(self.faces, (self.edges, self._edge_faces)),)
-        return self._shape[0]
+        return surface_shape(self.faces, (self.edges, self._edge_faces))
 
     def border(self, idx: np.ndarray) -> np.ndarray:
         """``(m,) bool``: points ``idx (m,)`` on a border edge of the input mesh."""

@@ -74,10 +74,12 @@ def face_adjacency(faces: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarra
     return e, fl[same], ha // 3, hb // 3, np.stack([ha, hb], 1)
 
 
-def boundary_loops(faces: np.ndarray) -> int:
+def boundary_loops(faces: np.ndarray, edges: tuple[np.ndarray, np.ndarray] | None = None) -> int:
     """Number of boundary loops (cycles of edges used by one face); assumes the
-    mesh is vertex-manifold, so that boundary vertices have two boundary edges."""
-    e, c, _ = edges_of(faces)
+    mesh is vertex-manifold, so that boundary vertices have two boundary edges.
+    ``edges``: the faces' unique edges and their face counts (:func:`edges_of`)
+    where already known."""
+    e, c = edges if edges is not None else edges_of(faces)[:2]
     b = e[c == 1]
     if b.size == 0:
         return 0
@@ -203,13 +205,7 @@ def surface_shape(faces: np.ndarray, edges: tuple[np.ndarray, np.ndarray] | None
     g = coo_matrix((np.ones(len(e)), (e[:, 0], e[:, 1])), shape=(nv, nv))
     _, comp = connected_components(g, directed=False)
     ncomp = int(unique1d(comp[used]).size)
-    bl = 0
-    b = e[ec == 1]
-    if b.size:
-        ends, inv = np.unique(b, return_inverse=True)
-        inv = inv.reshape(-1, 2)
-        gb = coo_matrix((np.ones(len(inv)), (inv[:, 0], inv[:, 1])), shape=(len(ends), len(ends)))
-        bl = int(connected_components(gb, directed=False)[0])
+    bl = boundary_loops(f, (e, ec))
     genus2 = 2 * ncomp - bl - (int(used.size) - len(e) + f.shape[0])
     return (genus2 // 2 if genus2 % 2 == 0 else -1), bl, ncomp
 
@@ -234,7 +230,7 @@ def analyse(vertices: np.ndarray, faces: np.ndarray) -> MeshTopology:
     ncomp, comp = connected_components(g, directed=False)
     ncomp = int(unique1d(comp[used]).size)
     nm_edges = int((ec > 2).sum())
-    bl = boundary_loops(f) if nm_edges == 0 else -1
+    bl = boundary_loops(f, (e, ec)) if nm_edges == 0 else -1
     V, E, F = int(used.sum()), int(len(e)), int(f.shape[0])
     chi = V - E + F
     # chi = sum_i (2 - 2 g_i - b_i)  ->  total genus g = (2 C - b - chi) / 2
