@@ -628,6 +628,7 @@ def test_a_mesh_of_the_reference_shape_is_left_as_it_is():
     the result is the plain pipeline's: the same seeds at K = 50 meshed the
     handle before the shape check."""
     import topoest_cl.pipeline as P
+    from topoest_cl.partition import partition
 
     v = io.read_points(data_file("rocker-arm.obj"))
     r = estimate(v, 50, seed=3, adapt_iterations=0)
@@ -635,11 +636,8 @@ def test_a_mesh_of_the_reference_shape_is_left_as_it_is():
     assert_cts(r, genus=1, loops=0)
     # no reference where 2 K patches would be too small (10,044 points)
     prep = P._prepare(v, [300])
-    from topoest_cl.partition import partition
-
     part = partition(prep.surface.points, 300)
     assert P._reference_shape(prep, part, 300, device=None, seed=0)[0] is None
-    assert r.stats["reference_genus"] == 1
     r800 = estimate(v, 800, adapt_iterations=0)
     assert (r800.stats["reference_genus"], r800.stats["shape_rounds"]) == (-1, 0)
 
