@@ -720,7 +720,6 @@ def _mesh(
     points' patches ``(n,)`` (-1: none)."""
     timings = dict(prep.timings)
     surface = prep.surface
-    sp = surface.points
     timings["partition"] = part.timings["total"]
     labels, sub, kk, cents, pairs, support, dual = _dual_stage(prep, part, k, timings)
 
