@@ -575,12 +575,7 @@ def test_no_face_points_against_the_surface(name, k, seed, mode):
     v, f = io.read_mesh(data_file(name))
     truth = MeshSurface(v, f, mesh_normals(v, f))
     r = estimate(v if mode == "points" else (v, f), k, seed=seed)
-    x, t = r.vertices, r.faces
-    n = np.cross(x[t[:, 1]] - x[t[:, 0]], x[t[:, 2]] - x[t[:, 0]])
-    probes = [x[t].mean(axis=1)] + [x[t[:, j]] for j in range(3)]
-    d = np.stack([(n * truth.project_with_normals(p)[1]).sum(axis=1) for p in probes])
-    if (d[0] < 0).sum() > len(t) / 2:  # an open surface may come out the other way round
-        d = -d
+    d = probe_dots(r.vertices, r.faces, truth)
     assert (d < 0).all(axis=0).sum() == 0
     # at centroids only: a coarse face across a sharp crease or a thin rim may
     # read the far side (measured: up to 7 of 1,200 on the rocker arm at K = 200;
@@ -589,6 +584,117 @@ def test_no_face_points_against_the_surface(name, k, seed, mode):
     # about as wide as its rims and bosses, 1.5-3.8 %)
     bound = 0.045 if k <= 50 else 0.025 if k <= 200 and name == "stanford-bunny.obj" else 0.01
     assert (d[0] < 0).mean() < bound
+
+
+def probe_dots(x: np.ndarray, t: np.ndarray, truth) -> np.ndarray:
+    """``(4, T)``: each face's normal (not unit) dotted with the input
+    mesh's normal at the closest point to its centroid and to each corner,
+    the mesh's orientation taken from the centroids' majority."""
+    n = np.cross(x[t[:, 1]] - x[t[:, 0]], x[t[:, 2]] - x[t[:, 0]])
+    probes = [x[t].mean(axis=1)] + [x[t[:, j]] for j in range(3)]
+    d = np.stack([(n * truth.project_with_normals(p)[1]).sum(axis=1) for p in probes])
+    # an open surface may come out the other way round
+    return -d if (d[0] < 0).sum() > len(t) / 2 else d
+
+
+@pytest.mark.parametrize(
+    "name,k,seed",
+    [("rocker-arm.obj", 440, 14157), ("rocker-arm.obj", 525, 63181), ("rocker-arm.obj", 254, 10370), ("fandisk.obj", 619, 2066)],
+)
+def test_steep_faces_are_laid_down(name, k, seed, monkeypatch):
+    """Random K and seeds on point clouds where one face ended against the
+    input mesh's normal at all four probes, although the adaptation's own
+    test passed it: edge-on across a rim or turned over where the nodes'
+    normals, carried along the mesh, had turned with it.  The last pass
+    (``adapt._flatten_steep``), judged by the data's oriented normals,
+    moves a node of each; without it the face stays."""
+    from topoest_cl import adapt as adapt_mod
+    from topoest_cl.normals import mesh_normals
+    from topoest_cl.surface import MeshSurface
+
+    v, f = io.read_mesh(data_file(name))
+    truth = MeshSurface(v, f, mesh_normals(v, f))
+    r = estimate(v, k, seed=seed)
+    assert r.stats["adapt_steep_nodes"] >= 1
+    assert (probe_dots(r.vertices, r.faces, truth) < 0).all(axis=0).sum() == 0
+    assert r.quality()["min_angle"] >= 14.0
+    plain = adapt_mod.adapt
+    monkeypatch.setattr(adapt_mod, "adapt", lambda *a, **kw: plain(*a, **{**kw, "steep_cos": None}))
+    r0 = estimate(v, k, seed=seed)
+    assert r0.stats["adapt_steep_nodes"] == 0
+    assert (probe_dots(r0.vertices, r0.faces, truth) < 0).all(axis=0).sum() >= 1
+
+
+def test_steepness_counts_three_probes_of_four():
+    """A face's steepness is its second largest cosine with the data's
+    normal over centroid and corners; an unknown (zero) normal counts as 1;
+    the whole-mesh version looks up centroids only where two corners are
+    under the bound, and agrees with the full one there."""
+    from topoest_cl.adapt import _mesh_steepness, _steepness
+
+    tri = np.array([[[0.0, 0, 0], [1, 0, 0], [0, 1, 0]]])  # normal +z
+    up, down, side = [0.0, 0, 1], [0.0, 0, -1], [1.0, 0, 0]
+    corners = np.array([[up, down, down]])
+    assert _steepness(tri, corners, np.array([down]))[0] == pytest.approx(-1.0)
+    assert _steepness(tri, corners, np.array([up]))[0] == pytest.approx(1.0)
+    assert _steepness(tri, np.array([[side, side, down]]), np.array([up]))[0] == pytest.approx(0.0)
+    assert _steepness(tri, np.array([[side, side, [0.0, 0, 0]]]), np.array([side]))[0] == pytest.approx(0.0)
+    assert _steepness(tri, np.array([[up, [0.0, 0, 0], down]]), np.array([down]))[0] == pytest.approx(1.0)
+    # the whole-mesh version on a noisy sphere mesh with random data normals
+    p = shapes.sphere(3000)
+    r = estimate(p, 100, adapt_iterations=0)
+    rng = np.random.default_rng(5)
+    x = r.vertices
+    node_n = rng.normal(size=x.shape)
+    node_n /= np.linalg.norm(node_n, axis=1, keepdims=True)
+    cen_n = rng.normal(size=(len(r.faces), 3))
+    looked = []
+
+    def normal_at(q):
+        looked.append(len(q))
+        # the random normal of the face whose centroid q is
+        idx = np.argmin(((q[:, None] - x[r.faces].mean(axis=1)[None]) ** 2).sum(axis=2), axis=1)
+        return cen_n[idx]
+
+    full = _steepness(x[r.faces], node_n[r.faces], cen_n)
+    part = _mesh_steepness(x, r.faces, node_n, normal_at, 0.1)
+    assert ((full < 0.1) == (part < 0.1)).all() and (full < 0.1).sum() > 10
+    np.testing.assert_allclose(part[full < 0.1], full[full < 0.1])
+    assert sum(looked) < len(r.faces)
+
+
+def test_steep_pass_leaves_a_smooth_surface_alone(fan_mesh):
+    """On a sphere no face stands steeply: the pass moves nothing and the
+    result is the one without it, bit for bit."""
+    v, f, surf = fan_mesh
+    a = adapt(v, f, surf)
+    b = adapt(v, f, surf, steep_cos=None)
+    assert a.steep_moved == 0
+    np.testing.assert_array_equal(a.vertices, b.vertices)
+
+
+def test_steep_pass_on_an_input_mesh():
+    """Mesh input: the data's normal is the input mesh's at the closest
+    point.  Bunny mesh, K = 100: faces standing on the ears' rims are laid
+    down (fewer steep faces by the mesh's exact normals), none turned over."""
+    from topoest_cl import adapt as adapt_mod
+    from topoest_cl.normals import mesh_normals
+    from topoest_cl.surface import MeshSurface
+
+    v, f = io.read_mesh(data_file("stanford-bunny.obj"))
+    truth = MeshSurface(v, f, mesh_normals(v, f))
+    r = estimate((v, f), 100)
+    surf = MeshSurface(*io.read_mesh(data_file("stanford-bunny.obj")), mesh_normals(v, f))
+    a = adapt(r.initial_vertices, r.faces, surf)
+    b = adapt(r.initial_vertices, r.faces, surf, steep_cos=None)
+    assert a.steep_moved >= 1 and b.steep_moved == 0
+
+    def steep(x):
+        d = probe_dots(x, r.faces, truth) / np.linalg.norm(np.cross(x[r.faces[:, 1]] - x[r.faces[:, 0]], x[r.faces[:, 2]] - x[r.faces[:, 0]]), axis=1)
+        return int((np.sort(d, axis=0)[2] < adapt_mod.STEEP_COS).sum())
+
+    assert steep(a.vertices) < steep(b.vertices)
+    assert (probe_dots(a.vertices, r.faces, truth) < 0).all(axis=0).sum() == 0
 
 
 def test_fold_rounds_refine_the_patches_round_the_ears(bunny_points, monkeypatch):

@@ -41,6 +41,11 @@ against its nodes' surface normals, is undone for that triangle's nodes.
 After the last step a sliver pass (:func:`_relax_slivers`, ``sliver_deg``;
 0 turns it off) moves the nodes of triangles with an angle under 20 degrees
 within their tangent plane where that widens the smallest angle around them.
+Then the nodes of faces that stand steeply on the data, judged by the
+data's own normals at their centroid and corners (edge-on across a thin
+rim, or turned over where the nodes' normals, carried along the mesh, have
+turned with them), take such a move where it lays them down
+(:func:`_flatten_steep`, ``steep_cos``; None turns it off).
 The faces left turned over at the end are reported (``AdaptResult.against``),
 judged on a point cloud by the data's normals oriented along its graph
 (:func:`normals.orient_normals`), which a wide fold of the mesh does not
@@ -77,6 +82,8 @@ class AdaptResult:
     slivers_relaxed: int = 0
     #: nodes :func:`_side_repair` moved to the other side of a thin part
     side_moved: int = 0
+    #: nodes :func:`_flatten_steep` moved off faces standing steeply on the data
+    steep_moved: int = 0
     #: ``(T,) bool``: faces left turned over, against the surface normal at
     #: their nodes (see the end of :func:`adapt`), the normals oriented by
     #: the data where it tells (:func:`_data_side`)
@@ -912,6 +919,192 @@ def _relax_slivers(x, f, onrm, ref, indptr, nbr, on_border, project, target: flo
     return x, int(moved_any.sum()), turned
 
 
+#: A face stands steeply on the data where the cosine of its normal with the
+#: data's oriented normal is under this at three of its four probes (its
+#: centroid and corners): nearly edge-on, or turned over.  Measured on 17
+#: random K and seeds (of 1,112) that kept a face against the input mesh's
+#: normals after adaptation: 10 such faces were; on the data files at K =
+#: 100-800 (seed 0) 0-10 faces a mesh are, on thin rims and creases.
+STEEP_COS = 0.1
+
+
+def _data_normals(surface, x: np.ndarray, f: np.ndarray, indptr: np.ndarray, nbr: np.ndarray, centre: np.ndarray,
+                  mesh_side: float | None):
+    """The data's unit normals on the mesh's side: ``normal_at(q (Q, 3)) ->
+    (Q, 3)`` at centred points, the same at the nodes ``x`` ``(V, 3)``, and
+    the nodes' nearest samples ``(V,)`` (None on a mesh).  An input mesh's
+    normal is the closest point's; a point cloud's is the oriented normal
+    (:func:`normals.orient_normals`) of the nearest sample, each region
+    turned by its nodes' vote (as in :func:`_data_side`), zero where a
+    region has no clear vote.  None where the surface has neither."""
+    if getattr(surface, "is_mesh", False) and mesh_side is not None:
+        def at_mesh(q: np.ndarray) -> np.ndarray:
+            return surface.project_with_normals(q + centre)[1] * mesh_side
+
+        return at_mesh, at_mesh(x), None
+    if not hasattr(surface, "oriented_normals") or not hasattr(surface, "nearest"):
+        return None
+    on, region = surface.oriented_normals()
+    vn = _ring_normals(_face_normals(x, f), f, indptr, nbr)
+    h = surface.nearest(x + centre)
+    o, rg = np.take(on, h, axis=0), np.take(region, h)
+    agree = np.einsum("ij,ij->i", vn, o) / np.maximum(np.linalg.norm(vn, axis=1), 1e-300)
+    vote = np.bincount(rg, weights=agree, minlength=int(region.max()) + 1)
+    weight = np.bincount(rg, weights=np.abs(agree), minlength=vote.size)
+    sign = np.where(np.abs(vote) >= REGION_VOTE * np.maximum(weight, 1e-300), np.sign(vote), 0.0)
+
+    def at_samples(hh: np.ndarray) -> np.ndarray:
+        return np.take(on, hh, axis=0) * np.take(sign, np.take(region, hh))[:, None]
+
+    return (lambda q: at_samples(surface.nearest(q + centre))), at_samples(h), h
+
+
+def _cosines(fn: np.ndarray, dn: np.ndarray) -> np.ndarray:
+    """Cosines of unit normals ``fn`` with data normals ``dn`` (``(..., 3)``
+    each); 1 where the data's normal is unknown (zero)."""
+    return np.where(np.einsum("...j,...j->...", dn, dn) > 0, np.einsum("...j,...j->...", fn, dn), 1.0)
+
+
+def _unit_normals(tri: np.ndarray) -> np.ndarray:
+    """Unit normals ``(..., 3)`` of triangles ``tri (..., 3, 3)``."""
+    u, w = tri[..., 1, :] - tri[..., 0, :], tri[..., 2, :] - tri[..., 0, :]
+    # by components: np.cross's axis handling cost more than the products here
+    fn = np.stack([u[..., 1] * w[..., 2] - u[..., 2] * w[..., 1], u[..., 2] * w[..., 0] - u[..., 0] * w[..., 2],
+                   u[..., 0] * w[..., 1] - u[..., 1] * w[..., 0]], axis=-1)
+    return fn / np.maximum(np.sqrt((fn * fn).sum(axis=-1, keepdims=True)), 1e-300)
+
+
+def _steepness(tri: np.ndarray, corner_normals: np.ndarray, centroid_normals: np.ndarray) -> np.ndarray:
+    """Triangles ``tri (..., 3, 3)`` -> ``(...)``: the second largest of the
+    cosines between the unit face normal and the data's normals at the
+    centroid ``(..., 3)`` and at the three corners ``(..., 3, 3)``
+    (:func:`_cosines`), so that a value under a bound puts three of the
+    four under it."""
+    fn = _unit_normals(tri)
+    cos = [_cosines(fn, centroid_normals)] + [_cosines(fn, corner_normals[..., j, :]) for j in range(3)]
+    return np.sort(np.stack(cos), axis=0)[2]
+
+
+def _mesh_steepness(x: np.ndarray, f: np.ndarray, node_normals: np.ndarray, normal_at, steep_cos: float) -> np.ndarray:
+    """:func:`_steepness` of faces ``f`` ``(T,)``, the corners' normals given
+    (``node_normals (V, 3)``); the centroid is looked up only where two
+    corners are under ``steep_cos`` (elsewhere the value is 1)."""
+    tri = np.take(x, f, axis=0)
+    fn = _unit_normals(tri)
+    corner = np.stack([_cosines(fn, np.take(node_normals, f[:, j], axis=0)) for j in range(3)])
+    out = np.ones(len(f))
+    cand = np.flatnonzero((corner < steep_cos).sum(axis=0) >= 2)
+    if cand.size:
+        cen = _cosines(fn[cand], normal_at(tri[cand].mean(axis=1)))
+        out[cand] = np.sort(np.vstack([corner[:, cand], cen[None]]), axis=0)[2]
+    return out
+
+
+def _angle_counts(tri: np.ndarray, lo: float = 45.0, hi: float = 75.0) -> tuple[np.ndarray, np.ndarray]:
+    """Triangles ``tri (..., 3, 3)`` -> smallest angle (degrees) and the
+    number of angles in [lo, hi], each ``(...)``."""
+    small = None
+    good = 0
+    for i in range(3):
+        u = tri[..., (i + 1) % 3, :] - tri[..., i, :]
+        w = tri[..., (i + 2) % 3, :] - tri[..., i, :]
+        a = np.degrees(np.arctan2(np.linalg.norm(np.cross(u, w), axis=-1), (u * w).sum(axis=-1)))
+        small = a if small is None else np.minimum(small, a)
+        good = good + ((a >= lo) & (a <= hi))
+    return small, good
+
+
+def _flatten_steep(x, f, nrm, indptr, nbr, on_border, project, normal_at, node_normals, steep_cos: float, min_angle: float, rounds: int = 10):
+    """Nodes of faces standing steeply on the data (:func:`_steepness`
+    under ``steep_cos``: edge-on across a rim or a crease, or turned over
+    where the nodes' own normals, carried along the mesh, no longer tell)
+    each try the sliver pass's moves in their tangent plane, projected onto
+    the surface; a move is taken where it leaves fewer such faces around the
+    node, turns no other face over (against its normal before the pass), and keeps the smallest
+    angle around it at least ``min_angle`` (or where it was); of those the
+    one with most angles in [45, 75] degrees.  Per round an independent
+    set of nodes moves.  ``normal_at``, ``node_normals``: the data's normals
+    (:func:`_data_normals`).  Returns positions, their normals (``nrm``
+    updated, on the same side) and the nodes moved ``(V,) bool``."""
+    x, nrm, node_normals = x.copy(), nrm.copy(), node_normals.copy()
+    n = len(x)
+    moved = np.zeros(n, bool)
+    steep = _mesh_steepness(x, f, node_normals, normal_at, steep_cos)
+    flagged0 = steep < steep_cos
+    if not flagged0.any():
+        return x, nrm, moved
+    # everything below is local to the few nodes of such faces
+    ref = _face_normals(x, f)
+    deg = np.diff(indptr)
+    th = np.linspace(0.0, 2.0 * np.pi, SLIVER_DIRECTIONS, endpoint=False)
+    for _ in range(rounds):
+        move = np.zeros(n, bool)
+        move[f[steep < steep_cos].reshape(-1)] = True
+        move &= ~on_border
+        ids = np.flatnonzero(move)
+        if ids.size == 0:
+            break
+        # (node, triangle around it) pairs, grouped by node
+        pf, pc = np.nonzero(move[f])
+        o = np.argsort(f[pf, pc], kind="stable")
+        pf, pc = pf[o], pc[o]
+        cnt = np.bincount(f[pf, pc], minlength=n)[ids]
+        start = np.r_[0, np.cumsum(cnt)[:-1]]
+        owner = np.repeat(np.arange(ids.size), cnt)
+        cur = np.take(x, f[pf], axis=0)
+        n_bad0 = np.add.reduceat((steep[pf] < steep_cos).astype(np.int64), start)
+        a0 = np.minimum.reduceat(_angle_counts(cur)[0], start)
+        cnt_n = deg[ids]
+        slot_n = np.repeat(indptr[ids] - np.r_[0, np.cumsum(cnt_n)[:-1]], cnt_n) + np.arange(cnt_n.sum())
+        own_n = np.repeat(np.arange(ids.size), cnt_n)
+        h = (np.bincount(own_n, weights=np.linalg.norm(x[nbr[slot_n]] - x[ids][own_n], axis=1), minlength=ids.size) / np.maximum(cnt_n, 1))[:, None]
+        nn = nrm[ids]
+        t1 = np.cross(nn, np.where(np.abs(nn[:, :1]) < 0.9, [[1.0, 0.0, 0.0]], [[0.0, 1.0, 0.0]]))
+        t1 /= np.linalg.norm(t1, axis=1, keepdims=True)
+        t2 = np.cross(nn, t1)
+        step = _tangent_step(x, nrm, ids, indptr, nbr)
+        cand = [a * step for a in SLIVER_MEAN_STEPS]
+        cand += [r * h * (np.cos(t) * t1 + np.sin(t) * t2) for r in SLIVER_RADII for t in th]
+        q = x[ids][None] + np.stack(cand)  # (C, N, 3)
+        pq, nq = project(q.reshape(-1, 3))
+        pq, nq = pq.reshape(q.shape), nq.reshape(q.shape)
+        nq *= np.where((nq * nn[None]).sum(axis=2) < 0, -1.0, 1.0)[..., None]
+        rows = np.arange(pf.size)
+        tri = np.broadcast_to(cur, (len(cand),) + cur.shape).copy()
+        tri[:, rows, pc] = pq[:, owner]
+        # the data's normals at the moved corners and the centroids, in one search
+        dn = normal_at(np.concatenate([pq.reshape(-1, 3), tri.mean(axis=2).reshape(-1, 3)]))
+        dq = dn[: pq.shape[0] * pq.shape[1]].reshape(pq.shape)
+        corner_n = np.broadcast_to(np.take(node_normals, f[pf], axis=0), tri.shape).copy()
+        corner_n[:, rows, pc] = dq[:, owner]
+        st = _steepness(tri, corner_n, dn[pq.shape[0] * pq.shape[1]:].reshape(tri.shape[:2] + (3,)))
+        fn = np.cross(tri[..., 1, :] - tri[..., 0, :], tri[..., 2, :] - tri[..., 0, :])
+        turned = ((fn * ref[pf][None]).sum(axis=2) <= 0) & ~flagged0[pf][None]
+        sm, good = _angle_counts(tri)
+        n_bad = np.add.reduceat(((st < steep_cos) | turned).astype(np.int64), start, axis=1)  # (C, N)
+        ok = (n_bad < n_bad0[None]) & (np.minimum.reduceat(sm, start, axis=1) >= np.minimum(a0, min_angle)[None])
+        score = np.where(ok, -n_bad + 0.5 * np.add.reduceat(good.astype(np.float64), start, axis=1) / (3 * cnt[None]), -np.inf)
+        best = score.argmax(axis=0)
+        keep = ok[best, np.arange(ids.size)]
+        # an independent set moves (no triangle has two of them): the nodes
+        # with most steep faces first
+        prio = np.where(keep, n_bad0 + 1e-9 * np.arange(ids.size), -1.0)
+        pn = np.full(n, -1.0)
+        pn[ids] = prio
+        nb_max = np.full(ids.size, -1.0)
+        np.maximum.at(nb_max, own_n, pn[nbr[slot_n]])
+        keep &= prio > nb_max
+        if not keep.any():
+            break
+        sel, k = ids[keep], np.flatnonzero(keep)
+        x[sel], nrm[sel], node_normals[sel] = pq[best[k], k], nq[best[k], k], dq[best[k], k]
+        loc = np.unique(pf[keep[owner]])
+        tl = np.take(x, f[loc], axis=0)
+        steep[loc] = _steepness(tl, np.take(node_normals, f[loc], axis=0), normal_at(tl.mean(axis=1)))
+        moved[sel] = True
+    return x, nrm, moved
+
+
 def adapt(
     vertices: np.ndarray,
     faces: np.ndarray,
@@ -928,6 +1121,7 @@ def adapt(
     sliver_deg: float = 20.0,
     rest_every: int = 10,
     side_repair: bool = False,
+    steep_cos: float | None = STEEP_COS,
 ) -> AdaptResult:
     """Adapt a triangle mesh (vertices ``(V, 3)``, faces ``(T, 3)``) on
     ``surface`` (a :mod:`surface` object: ``project_with_normals``) for
@@ -937,7 +1131,9 @@ def adapt(
     ``refresh_every``: each node's nearest input sample (whose fit it is
     projected onto) and the border's directions are found again every so
     many steps.  ``side_repair``: first put nodes on the side of a thin
-    part their faces face (:func:`_side_repair`; point clouds only)."""
+    part their faces face (:func:`_side_repair`; point clouds only).
+    ``steep_cos``: the last pass moves the nodes of faces standing steeply
+    on the data (:func:`_flatten_steep`; None turns it off)."""
     for name, val in (("m", m), ("gamma", gamma), ("c", c), ("dt", dt)):
         if not np.isfinite(val) or val < 0 or (name in ("m", "dt") and val == 0):
             raise ValueError(f"{name} must be a positive number, got {val}")
@@ -1146,10 +1342,25 @@ def adapt(
         slivers = 0
     if steps is not None and not (iterations and sliver_deg > 0):
         nrm = steps.normals()
+    steep_moved = 0
+    near_end = None
+    if iterations and steep_cos is not None:
+        t0 = time.perf_counter()
+        data = _data_normals(surface, x, f, indptr, nbr, centre, mesh_side)
+        if data is not None:
+            normal_at, node_normals, near_end = data
+            x, nrm, moved = _flatten_steep(x, f, nrm, indptr, nbr, on_border, project_once, normal_at, node_normals, float(steep_cos), sliver_deg)
+            steep_moved = int(moved.sum())
+            if near_end is not None and steep_moved:
+                near_end = near_end.copy()
+                near_end[moved] = surface.nearest(x[moved] + centre)
+        timings["steep"] = time.perf_counter() - t0
     if not is_mesh and hasattr(surface, "oriented_normals"):
         # each node's side again, from the data at its last place
         vn = _ring_normals(_face_normals(x, f), f, indptr, nbr)
-        nrm = nrm * _data_side(surface, surface.nearest(x + centre), nrm, vn, np.ones((len(x), 1)))
+        if near_end is None:
+            near_end = surface.nearest(x + centre)
+        nrm = nrm * _data_side(surface, near_end, nrm, vn, np.ones((len(x), 1)))
     # turned over: against the normal at each of its nodes, or at two and
     # their mean where no two of them stand over 120 degrees apart (at a
     # crease one node's normal can stand across: the fandisk points, K =
@@ -1165,5 +1376,5 @@ def adapt(
     out[fixed] = x0[fixed]  # exactly, not up to the centring round-off
     return AdaptResult(
         vertices=out, max_displacement=disp, timings=timings, reverted=reverted, unfolded=unfolded, slivers_relaxed=slivers, against=against,
-        side_moved=side_moved,
+        side_moved=side_moved, steep_moved=steep_moved,
     )

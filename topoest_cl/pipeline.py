@@ -412,6 +412,7 @@ def _mesh_refined(prep: _Prepared, part, k: int, **kw) -> TopologyResult:
     res.stats["adapt_unfolded_faces"] = ad.unfolded
     res.stats["adapt_sliver_nodes"] = ad.slivers_relaxed
     res.stats["adapt_side_nodes"] = ad.side_moved
+    res.stats["adapt_steep_nodes"] = ad.steep_moved
     res.stats["faces_against"] = n_against
     res.angle_histograms["after"] = angle_histogram(ad.vertices, res.faces)
     return _finish(res, coarse, refined, t_refine, shape)
@@ -808,6 +809,7 @@ def _mesh(
         "adapt_unfolded_faces": 0,
         "adapt_sliver_nodes": 0,
         "adapt_side_nodes": 0,
+        "adapt_steep_nodes": 0,
     }
     timings["total"] = sum(v for key, v in timings.items())
     centroids_out = cproj[kept]
