@@ -697,6 +697,23 @@ def test_steep_pass_on_an_input_mesh():
     assert (probe_dots(a.vertices, r.faces, truth) < 0).all(axis=0).sum() == 0
 
 
+def test_fold_round_may_close_a_hole_round_many_folds(monkeypatch):
+    """Rocker arm points, K = 312 (32 points a patch: no reference shape),
+    seed 42681: the topology's second round opened a hole, and 53 faces
+    round it stood turned over; the first fold round closed it and left
+    none.  Where the first mesh leaves that many, a round may close loops
+    (same genus and components); without that the hole and the folds stay."""
+    from topoest_cl import pipeline
+
+    v = io.read_points(data_file("rocker-arm.obj"))
+    r = estimate(v, 312, seed=42681)
+    assert r.stats["reference_genus"] == -1 and r.stats["fold_rounds"] >= 1
+    assert (r.stats["genus"], r.stats["boundary_loops"], r.stats["faces_against"]) == (1, 0, 0)
+    monkeypatch.setattr(pipeline, "FOLD_RESHAPE_AGAINST", 10**9)
+    r0 = estimate(v, 312, seed=42681)
+    assert r0.stats["boundary_loops"] == 1 and r0.stats["faces_against"] >= 10
+
+
 def test_fold_rounds_refine_the_patches_round_the_ears(bunny_points, monkeypatch):
     """Bunny points, K = 100: without the fold rounds faces stay turned
     over on the ears (against the true normals at centroid and corners),

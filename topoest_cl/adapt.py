@@ -84,6 +84,10 @@ class AdaptResult:
     side_moved: int = 0
     #: nodes :func:`_flatten_steep` moved off faces standing steeply on the data
     steep_moved: int = 0
+    #: ``(T,) bool``: :attr:`against` as the springs and the sliver pass left
+    #: it, before that last pass (the pipeline's fold rounds go by it, so
+    #: that they take the same course with the pass as without)
+    against_springs: np.ndarray | None = None
     #: ``(T,) bool``: faces left turned over, against the surface normal at
     #: their nodes (see the end of :func:`adapt`), the normals oriented by
     #: the data where it tells (:func:`_data_side`)
@@ -1014,27 +1018,29 @@ def _angle_counts(tri: np.ndarray, lo: float = 45.0, hi: float = 75.0) -> tuple[
     return small, good
 
 
-def _flatten_steep(x, f, nrm, indptr, nbr, on_border, project, normal_at, node_normals, steep_cos: float, min_angle: float, rounds: int = 10):
+def _flatten_steep(x, f, nrm, ref, indptr, nbr, on_border, project, normal_at, node_normals, steep_cos: float, min_angle: float, rounds: int = 10):
     """Nodes of faces standing steeply on the data (:func:`_steepness`
     under ``steep_cos``: edge-on across a rim or a crease, or turned over
     where the nodes' own normals, carried along the mesh, no longer tell)
     each try the sliver pass's moves in their tangent plane, projected onto
     the surface; a move is taken where it leaves fewer such faces around the
-    node, turns no other face over (against its normal before the pass), and keeps the smallest
+    node, turns no other face over against its orientation reference
+    ``ref (T, 3)`` (the adaptation's), and keeps the smallest
     angle around it at least ``min_angle`` (or where it was); of those the
     one with most angles in [45, 75] degrees.  Per round an independent
     set of nodes moves.  ``normal_at``, ``node_normals``: the data's normals
     (:func:`_data_normals`).  Returns positions, their normals (``nrm``
-    updated, on the same side) and the nodes moved ``(V,) bool``."""
+    updated, on the same side), the nodes moved ``(V,) bool`` and the
+    number of such faces turned over (unfolded)."""
     x, nrm, node_normals = x.copy(), nrm.copy(), node_normals.copy()
     n = len(x)
     moved = np.zeros(n, bool)
     steep = _mesh_steepness(x, f, node_normals, normal_at, steep_cos)
     flagged0 = steep < steep_cos
     if not flagged0.any():
-        return x, nrm, moved
+        return x, nrm, moved, 0
     # everything below is local to the few nodes of such faces
-    ref = _face_normals(x, f)
+    start_n = _face_normals(x, f)
     deg = np.diff(indptr)
     th = np.linspace(0.0, 2.0 * np.pi, SLIVER_DIRECTIONS, endpoint=False)
     for _ in range(rounds):
@@ -1079,10 +1085,11 @@ def _flatten_steep(x, f, nrm, indptr, nbr, on_border, project, normal_at, node_n
         corner_n[:, rows, pc] = dq[:, owner]
         st = _steepness(tri, corner_n, dn[pq.shape[0] * pq.shape[1]:].reshape(tri.shape[:2] + (3,)))
         fn = np.cross(tri[..., 1, :] - tri[..., 0, :], tri[..., 2, :] - tri[..., 0, :])
-        turned = ((fn * ref[pf][None]).sum(axis=2) <= 0) & ~flagged0[pf][None]
+        turned = ((np.minimum((fn * ref[pf][None]).sum(axis=2), (fn * start_n[pf][None]).sum(axis=2)) <= 0)) & ~flagged0[pf][None]
         sm, good = _angle_counts(tri)
-        n_bad = np.add.reduceat(((st < steep_cos) | turned).astype(np.int64), start, axis=1)  # (C, N)
+        n_bad = np.add.reduceat((st < steep_cos).astype(np.int64), start, axis=1)  # (C, N)
         ok = (n_bad < n_bad0[None]) & (np.minimum.reduceat(sm, start, axis=1) >= np.minimum(a0, min_angle)[None])
+        ok &= ~np.logical_or.reduceat(turned, start, axis=1)
         score = np.where(ok, -n_bad + 0.5 * np.add.reduceat(good.astype(np.float64), start, axis=1) / (3 * cnt[None]), -np.inf)
         best = score.argmax(axis=0)
         keep = ok[best, np.arange(ids.size)]
@@ -1102,7 +1109,8 @@ def _flatten_steep(x, f, nrm, indptr, nbr, on_border, project, normal_at, node_n
         tl = np.take(x, f[loc], axis=0)
         steep[loc] = _steepness(tl, np.take(node_normals, f[loc], axis=0), normal_at(tl.mean(axis=1)))
         moved[sel] = True
-    return x, nrm, moved
+    turned = int((flagged0 & ((_face_normals(x, f) * ref).sum(axis=1) <= 0)).sum()) if moved.any() else 0
+    return x, nrm, moved, turned
 
 
 def adapt(
@@ -1342,39 +1350,45 @@ def adapt(
         slivers = 0
     if steps is not None and not (iterations and sliver_deg > 0):
         nrm = steps.normals()
+    def turned_over(x: np.ndarray, nrm: np.ndarray, near: np.ndarray | None) -> np.ndarray:
+        # against the normal at each of its nodes, or at two and their mean
+        # where no two of them stand over 120 degrees apart (at a crease one
+        # node's normal can stand across: the fandisk points, K = 400, seed
+        # 3).  A face across both sides of a thin part (a 100 x 100 x 1
+        # plate's rim, which patches wrap at any K here) agrees with one
+        # side, and finer patches do not undo it
+        if not is_mesh and hasattr(surface, "oriented_normals"):
+            # each node's side again, from the data at its last place
+            vn = _ring_normals(_face_normals(x, f), f, indptr, nbr)
+            nrm = nrm * _data_side(surface, surface.nearest(x + centre) if near is None else near, nrm, vn, np.ones((len(x), 1)))
+        fn = _face_normals(x, f)
+        nf = np.take(nrm, f, axis=0)
+        dots = np.einsum("ijk,ik->ij", nf, fn)
+        apart = np.minimum.reduce([np.einsum("ij,ij->i", nf[:, a], nf[:, b]) for a, b in ((0, 1), (1, 2), (0, 2))])
+        return (dots <= 0).all(axis=1) | (((dots <= 0).sum(axis=1) >= 2) & (dots.sum(axis=1) <= 0) & (apart > -0.5))
+
     steep_moved = 0
-    near_end = None
+    near = None
+    against_springs = None
     if iterations and steep_cos is not None:
         t0 = time.perf_counter()
         data = _data_normals(surface, x, f, indptr, nbr, centre, mesh_side)
         if data is not None:
-            normal_at, node_normals, near_end = data
-            x, nrm, moved = _flatten_steep(x, f, nrm, indptr, nbr, on_border, project_once, normal_at, node_normals, float(steep_cos), sliver_deg)
+            normal_at, node_normals, near = data
+            xs, ns, moved, turned = _flatten_steep(x, f, nrm, ref, indptr, nbr, on_border, project_once, normal_at, node_normals, float(steep_cos), sliver_deg)
             steep_moved = int(moved.sum())
-            if near_end is not None and steep_moved:
-                near_end = near_end.copy()
-                near_end[moved] = surface.nearest(x[moved] + centre)
+            if steep_moved:
+                unfolded += turned
+                against_springs = turned_over(x, nrm, near)
+                x, nrm = xs, ns
+                if near is not None:
+                    near = near.copy()
+                    near[moved] = surface.nearest(x[moved] + centre)
         timings["steep"] = time.perf_counter() - t0
-    if not is_mesh and hasattr(surface, "oriented_normals"):
-        # each node's side again, from the data at its last place
-        vn = _ring_normals(_face_normals(x, f), f, indptr, nbr)
-        if near_end is None:
-            near_end = surface.nearest(x + centre)
-        nrm = nrm * _data_side(surface, near_end, nrm, vn, np.ones((len(x), 1)))
-    # turned over: against the normal at each of its nodes, or at two and
-    # their mean where no two of them stand over 120 degrees apart (at a
-    # crease one node's normal can stand across: the fandisk points, K =
-    # 400, seed 3).  A face across both sides of a thin part (a 100 x 100 x 1
-    # plate's rim, which patches wrap at any K here) agrees with one side,
-    # and finer patches do not undo it
-    fn = _face_normals(x, f)
-    nf = np.take(nrm, f, axis=0)
-    dots = np.einsum("ijk,ik->ij", nf, fn)
-    apart = np.minimum.reduce([np.einsum("ij,ij->i", nf[:, a], nf[:, b]) for a, b in ((0, 1), (1, 2), (0, 2))])
-    against = (dots <= 0).all(axis=1) | (((dots <= 0).sum(axis=1) >= 2) & (dots.sum(axis=1) <= 0) & (apart > -0.5))
+    against = turned_over(x, nrm, near)
     out = x + centre
     out[fixed] = x0[fixed]  # exactly, not up to the centring round-off
     return AdaptResult(
         vertices=out, max_displacement=disp, timings=timings, reverted=reverted, unfolded=unfolded, slivers_relaxed=slivers, against=against,
-        side_moved=side_moved, steep_moved=steep_moved,
+        side_moved=side_moved, steep_moved=steep_moved, against_springs=against if against_springs is None else against_springs,
     )

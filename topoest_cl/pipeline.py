@@ -349,7 +349,10 @@ def _mesh_refined(prep: _Prepared, part, k: int, **kw) -> TopologyResult:
     for attempt in range(FOLD_ROUNDS + 1):
         t0 = time.perf_counter()
         ad = adapt(res.initial_vertices, res.faces, prep.surface, iterations=iters, m=m, gamma=gamma, c=c, dt=dt, device=kw["device"])
-        if ad.against.any() and _side_repair_near(res, ad.against, prep.surface):
+        # (the fold rounds go by the faces the springs left against: the last
+        # pass, adapt._flatten_steep, lays some down, but the rounds take the
+        # same course with it as without)
+        if ad.against_springs.any() and _side_repair_near(res, ad.against_springs, prep.surface):
             # a thin part's far-side vertices projected onto its near side
             # (patches wrapping a 100 x 100 x 1 plate's rim: K = 400, seed
             # 2, 3 faces turned over, none with them put back); kept only
@@ -359,11 +362,11 @@ def _mesh_refined(prep: _Prepared, part, k: int, **kw) -> TopologyResult:
             # without it 3 -> 0 in three rounds)
             side = adapt(res.initial_vertices, res.faces, prep.surface, iterations=iters, m=m, gamma=gamma, c=c, dt=dt, device=kw["device"],
                          side_repair=True)
-            if not side.against.any():
+            if not side.against_springs.any():
                 ad = side
         t_adapt = time.perf_counter() - t0
-        n_against = int(ad.against.sum())
-        if best is None or (n_against < best[0] and _same_shape(_shape(res), shape0, ref)):
+        n_against = int(ad.against_springs.sum())
+        if best is None or (n_against < best[0] and _same_shape(_shape(res), shape0, ref, first[0] >= FOLD_RESHAPE_AGAINST)):
             best = (n_against, res, ad, t_adapt, coarse, refined)
         if first is None:
             first = best
@@ -371,7 +374,7 @@ def _mesh_refined(prep: _Prepared, part, k: int, **kw) -> TopologyResult:
             break
         kk = int(res.stats["patches"])
         bad = np.zeros(kk, bool)
-        fc = res.faces[ad.against]
+        fc = res.faces[ad.against_springs]
         bad[fc[fc < kk]] = True
         sub = labels.copy()
         sub[sub < 0] = kk  # (never split for being unlabelled)
@@ -413,7 +416,7 @@ def _mesh_refined(prep: _Prepared, part, k: int, **kw) -> TopologyResult:
     res.stats["adapt_sliver_nodes"] = ad.slivers_relaxed
     res.stats["adapt_side_nodes"] = ad.side_moved
     res.stats["adapt_steep_nodes"] = ad.steep_moved
-    res.stats["faces_against"] = n_against
+    res.stats["faces_against"] = int(ad.against.sum())
     res.angle_histograms["after"] = angle_histogram(ad.vertices, res.faces)
     return _finish(res, coarse, refined, t_refine, shape)
 
@@ -435,15 +438,24 @@ def _side_repair_near(res: TopologyResult, against: np.ndarray, surface: Surface
     return bool((near & (moved_x != res.initial_vertices).any(axis=1)).any())
 
 
-def _same_shape(shape: tuple[int, int, int], shape0: tuple[int, int, int], ref: tuple[int, bool] | None) -> bool:
+def _same_shape(shape: tuple[int, int, int], shape0: tuple[int, int, int], ref: tuple[int, bool] | None, many_against: bool = False) -> bool:
     """Whether a fold round's ``shape`` (genus, loops, components) may stand
-    for the first round's ``shape0``: the same, or, where the reference
-    (:func:`_reference_shape`) has a border, the same genus and components
-    with other loops (the bunny, K = 164, seed 61508: the round that left
-    no face of 13 turned over had opened one of its base's holes)."""
+    for the first round's ``shape0``: the same, or, with the same genus and
+    components, other loops where the reference (:func:`_reference_shape`)
+    has a border (the bunny, K = 164, seed 61508: the round that left no
+    face of 13 turned over had opened one of its base's holes), or fewer
+    loops where there is no reference and the first round left
+    ``many_against`` (:data:`FOLD_RESHAPE_AGAINST`) faces turned over (the
+    rocker arm points, K = 312, seed 42681: 53 faces round a hole that the
+    topology's second round had opened; the fold round closed it, none
+    left)."""
     if shape == shape0:
         return True
-    return ref is not None and not ref[1] and (shape[0], shape[2]) == (shape0[0], shape0[2])
+    if (shape[0], shape[2]) != (shape0[0], shape0[2]):
+        return False
+    if ref is not None:
+        return not ref[1]
+    return many_against and shape[1] < shape0[1]
 
 
 def _shape(res: TopologyResult) -> tuple[int, int, int]:
@@ -468,6 +480,9 @@ def _finish(res: TopologyResult, coarse: np.ndarray, refined: int, t_refine: flo
 
 #: Rounds of local refinement where faces are left against the surface after adaptation.
 FOLD_ROUNDS = 5
+#: Where the first mesh leaves at least this many faces turned over and no
+#: reference shape exists, a fold round may close its loops (:func:`_same_shape`).
+FOLD_RESHAPE_AGAINST = 10
 #: The fold rounds' best result is kept where it leaves at most this share
 #: of the first result's faces against.
 FOLD_GAIN = 0.25
