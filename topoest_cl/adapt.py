@@ -823,6 +823,28 @@ SLIVER_RADII = (0.1, 0.2, 0.35)
 SLIVER_DIRECTIONS = 8
 
 
+def _candidate_moves(x: np.ndarray, nrm: np.ndarray, ids: np.ndarray, indptr: np.ndarray, nbr: np.ndarray, h: np.ndarray, project) -> tuple[np.ndarray, np.ndarray]:
+    """The local passes' candidate places for nodes ``ids`` ``(N,)``:
+    fractions (:data:`SLIVER_MEAN_STEPS`) of the tangent step to their
+    neighbours' mean and rings (:data:`SLIVER_RADII` of each node's mean
+    edge ``h (N,)``, :data:`SLIVER_DIRECTIONS` directions) in the tangent
+    plane of ``nrm (V, 3)``, projected by ``project`` -> positions and
+    normals ``(C, N, 3)``, the normals on the side of the node's."""
+    nn = nrm[ids]
+    t1 = np.cross(nn, np.where(np.abs(nn[:, :1]) < 0.9, [[1.0, 0.0, 0.0]], [[0.0, 1.0, 0.0]]))
+    t1 /= np.linalg.norm(t1, axis=1, keepdims=True)
+    t2 = np.cross(nn, t1)
+    step = _tangent_step(x, nrm, ids, indptr, nbr)
+    th = np.linspace(0.0, 2.0 * np.pi, SLIVER_DIRECTIONS, endpoint=False)
+    cand = [a * step for a in SLIVER_MEAN_STEPS]
+    cand += [r * h[:, None] * (np.cos(t) * t1 + np.sin(t) * t2) for r in SLIVER_RADII for t in th]
+    q = x[ids][None] + np.stack(cand)
+    pq, nq = project(q.reshape(-1, 3))
+    pq, nq = pq.reshape(q.shape), nq.reshape(q.shape)
+    nq *= np.where((nq * nn[None]).sum(axis=2) < 0, -1.0, 1.0)[..., None]
+    return pq, nq
+
+
 def _relax_slivers(x, f, onrm, ref, indptr, nbr, on_border, project, target: float, stuck=None, rounds: int = 20):
     """Nodes of triangles with an angle below ``target`` degrees (left by the
     springs: a node stopped by the fold guard, two junctions close together
@@ -857,7 +879,6 @@ def _relax_slivers(x, f, onrm, ref, indptr, nbr, on_border, project, target: flo
     own = np.repeat(np.arange(n), deg)
     de = np.take(x, nbr, axis=0) - np.take(x, own, axis=0)
     mean_edge = np.bincount(own, weights=np.sqrt(np.einsum("ij,ij->i", de, de)), minlength=n) / np.maximum(deg, 1)
-    th = np.linspace(0.0, 2.0 * np.pi, SLIVER_DIRECTIONS, endpoint=False)
     for _ in range(rounds):
         bad = ang < target
         if not bad.any():
@@ -875,21 +896,10 @@ def _relax_slivers(x, f, onrm, ref, indptr, nbr, on_border, project, target: flo
         owner = np.repeat(np.arange(ids.size), cnt)
         pf, pc = order[slot] // 3, order[slot] % 3
         w0 = np.minimum.reduceat(ang[pf], start)
-        nrm = onrm[ids]
-        t1 = np.cross(nrm, np.where(np.abs(nrm[:, :1]) < 0.9, [[1.0, 0.0, 0.0]], [[0.0, 1.0, 0.0]]))
-        t1 /= np.linalg.norm(t1, axis=1, keepdims=True)
-        t2 = np.cross(nrm, t1)
-        step = _tangent_step(x, onrm, ids, indptr, nbr)
-        h = mean_edge[ids, None]
-        cand = [a * step for a in SLIVER_MEAN_STEPS]
-        cand += [r * h * (np.cos(t) * t1 + np.sin(t) * t2) for r in SLIVER_RADII for t in th]
-        q = x[ids][None] + np.stack(cand)  # (C, N, 3)
-        pq, nq = project(q.reshape(-1, 3))
-        pq, nq = pq.reshape(q.shape), nq.reshape(q.shape)
-        nq *= np.where((nq * nrm[None]).sum(axis=2) < 0, -1.0, 1.0)[..., None]
+        pq, nq = _candidate_moves(x, onrm, ids, indptr, nbr, mean_edge[ids], project)
         # each candidate's triangles, the moving corner replaced
         rows = np.arange(pf.size)
-        tri = np.broadcast_to(x[f[pf]], (len(cand),) + (pf.size, 3, 3)).copy()
+        tri = np.broadcast_to(x[f[pf]], (len(pq),) + (pf.size, 3, 3)).copy()
         tri[:, rows, pc] = pq[:, owner]
         nsum = np.broadcast_to(onrm[f[pf]], tri.shape).copy()
         nsum[:, rows, pc] = nq[:, owner]
@@ -1042,7 +1052,6 @@ def _flatten_steep(x, f, nrm, ref, indptr, nbr, on_border, project, normal_at, n
     # everything below is local to the few nodes of such faces
     start_n = _face_normals(x, f)
     deg = np.diff(indptr)
-    th = np.linspace(0.0, 2.0 * np.pi, SLIVER_DIRECTIONS, endpoint=False)
     for _ in range(rounds):
         move = np.zeros(n, bool)
         move[f[steep < steep_cos].reshape(-1)] = True
@@ -1063,20 +1072,10 @@ def _flatten_steep(x, f, nrm, ref, indptr, nbr, on_border, project, normal_at, n
         cnt_n = deg[ids]
         slot_n = np.repeat(indptr[ids] - np.r_[0, np.cumsum(cnt_n)[:-1]], cnt_n) + np.arange(cnt_n.sum())
         own_n = np.repeat(np.arange(ids.size), cnt_n)
-        h = (np.bincount(own_n, weights=np.linalg.norm(x[nbr[slot_n]] - x[ids][own_n], axis=1), minlength=ids.size) / np.maximum(cnt_n, 1))[:, None]
-        nn = nrm[ids]
-        t1 = np.cross(nn, np.where(np.abs(nn[:, :1]) < 0.9, [[1.0, 0.0, 0.0]], [[0.0, 1.0, 0.0]]))
-        t1 /= np.linalg.norm(t1, axis=1, keepdims=True)
-        t2 = np.cross(nn, t1)
-        step = _tangent_step(x, nrm, ids, indptr, nbr)
-        cand = [a * step for a in SLIVER_MEAN_STEPS]
-        cand += [r * h * (np.cos(t) * t1 + np.sin(t) * t2) for r in SLIVER_RADII for t in th]
-        q = x[ids][None] + np.stack(cand)  # (C, N, 3)
-        pq, nq = project(q.reshape(-1, 3))
-        pq, nq = pq.reshape(q.shape), nq.reshape(q.shape)
-        nq *= np.where((nq * nn[None]).sum(axis=2) < 0, -1.0, 1.0)[..., None]
+        h = np.bincount(own_n, weights=np.linalg.norm(x[nbr[slot_n]] - x[ids][own_n], axis=1), minlength=ids.size) / np.maximum(cnt_n, 1)
+        pq, nq = _candidate_moves(x, nrm, ids, indptr, nbr, h, project)
         rows = np.arange(pf.size)
-        tri = np.broadcast_to(cur, (len(cand),) + cur.shape).copy()
+        tri = np.broadcast_to(cur, (len(pq),) + cur.shape).copy()
         tri[:, rows, pc] = pq[:, owner]
         # the data's normals at the moved corners and the centroids, in one search
         dn = normal_at(np.concatenate([pq.reshape(-1, 3), tri.mean(axis=2).reshape(-1, 3)]))
