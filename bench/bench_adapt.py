@@ -1,6 +1,7 @@
 """Mesh adaptation: 50 iterations on the bunny point cloud at k = 1,500, OpenCL
 spring step against the NumPy reference step in the same run (re-projection
-included in both), plus the angle statistics before and after.
+included in both), the same without the last passes (slivers, steep faces),
+plus the angle statistics before and after.
 
     python bench/bench_adapt.py [--quick]
 """
@@ -30,12 +31,14 @@ def main() -> None:
     adapt(r.vertices, r.faces, surf, iterations=2)  # build the kernel, fit the surface once
     t_k, a = best_of(lambda: adapt(r.vertices, r.faces, surf, iterations=50), 5)
     t_k0, _ = best_of(lambda: adapt(r.vertices, r.faces, surf, iterations=50, sliver_deg=0.0), 5)
+    t_ks, _ = best_of(lambda: adapt(r.vertices, r.faces, surf, iterations=50, steep_cos=None), 5)
     t_np, _ = best_of(lambda: adapt(r.vertices, r.faces, surf, iterations=50, use_kernel=False), 3)
     print(f"bunny points k={k}: V={len(r.vertices)} T={len(r.faces)}")
     print("| 50 iterations, warm | ms |")
     print("|---|---:|")
     print(f"| OpenCL spring step + re-projection | {1e3 * t_k:.1f} |")
     print(f"| the same without the sliver pass | {1e3 * t_k0:.1f} |")
+    print(f"| the same without the steep pass ({a.steep_moved} nodes moved with it) | {1e3 * t_ks:.1f} |")
     print(f"| NumPy reference step + re-projection | {1e3 * t_np:.1f} |")
     print(f"| ratio (NumPy / OpenCL) | {t_np / t_k:.2f}x |")
     b, q = quality(r.vertices, r.faces), quality(a.vertices, r.faces)

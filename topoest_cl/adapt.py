@@ -943,11 +943,12 @@ STEEP_COS = 0.1
 
 
 def _data_normals(surface, x: np.ndarray, f: np.ndarray, indptr: np.ndarray, nbr: np.ndarray, centre: np.ndarray,
-                  mesh_side: float | None):
+                  mesh_side: float | None, nrm: np.ndarray):
     """The data's unit normals on the mesh's side: ``normal_at(q (Q, 3)) ->
     (Q, 3)`` at centred points, the same at the nodes ``x`` ``(V, 3)``, and
     the nodes' nearest samples ``(V,)`` (None on a mesh).  An input mesh's
-    normal is the closest point's; a point cloud's is the oriented normal
+    normal is the closest point's (at the nodes the adaptation's own,
+    ``nrm``, which its projection found there); a point cloud's is the oriented normal
     (:func:`normals.orient_normals`) of the nearest sample, each region
     turned by its nodes' vote (as in :func:`_data_side`), zero where a
     region has no clear vote.  None where the surface has neither."""
@@ -955,7 +956,7 @@ def _data_normals(surface, x: np.ndarray, f: np.ndarray, indptr: np.ndarray, nbr
         def at_mesh(q: np.ndarray) -> np.ndarray:
             return surface.project_with_normals(q + centre)[1] * mesh_side
 
-        return at_mesh, at_mesh(x), None
+        return at_mesh, nrm.copy(), None
     if not hasattr(surface, "oriented_normals") or not hasattr(surface, "nearest"):
         return None
     on, region = surface.oriented_normals()
@@ -1028,7 +1029,8 @@ def _angle_counts(tri: np.ndarray, lo: float = 45.0, hi: float = 75.0) -> tuple[
     return small, good
 
 
-def _flatten_steep(x, f, nrm, ref, indptr, nbr, on_border, project, normal_at, node_normals, steep_cos: float, min_angle: float, rounds: int = 10):
+def _flatten_steep(x, f, nrm, ref, indptr, nbr, on_border, project, normal_at, node_normals, steep_cos: float, min_angle: float,
+                   exact_normals: bool = False, rounds: int = 10):
     """Nodes of faces standing steeply on the data (:func:`_steepness`
     under ``steep_cos``: edge-on across a rim or a crease, or turned over
     where the nodes' own normals, carried along the mesh, no longer tell)
@@ -1039,7 +1041,8 @@ def _flatten_steep(x, f, nrm, ref, indptr, nbr, on_border, project, normal_at, n
     angle around it at least ``min_angle`` (or where it was); of those the
     one with most angles in [45, 75] degrees.  Per round an independent
     set of nodes moves.  ``normal_at``, ``node_normals``: the data's normals
-    (:func:`_data_normals`).  Returns positions, their normals (``nrm``
+    (:func:`_data_normals`); ``exact_normals``: ``project``'s normals are
+    the data's (an input mesh).  Returns positions, their normals (``nrm``
     updated, on the same side), the nodes moved ``(V,) bool`` and the
     number of such faces turned over (unfolded)."""
     x, nrm, node_normals = x.copy(), nrm.copy(), node_normals.copy()
@@ -1077,12 +1080,17 @@ def _flatten_steep(x, f, nrm, ref, indptr, nbr, on_border, project, normal_at, n
         rows = np.arange(pf.size)
         tri = np.broadcast_to(cur, (len(pq),) + cur.shape).copy()
         tri[:, rows, pc] = pq[:, owner]
-        # the data's normals at the moved corners and the centroids, in one search
-        dn = normal_at(np.concatenate([pq.reshape(-1, 3), tri.mean(axis=2).reshape(-1, 3)]))
-        dq = dn[: pq.shape[0] * pq.shape[1]].reshape(pq.shape)
+        # the data's normals at the moved corners (on an input mesh the
+        # projection's own) and at the centroids, in one search
+        cen = tri.mean(axis=2).reshape(-1, 3)
+        if exact_normals:
+            dq, dc = nq, normal_at(cen)
+        else:
+            dn = normal_at(np.concatenate([pq.reshape(-1, 3), cen]))
+            dq, dc = dn[: pq.shape[0] * pq.shape[1]].reshape(pq.shape), dn[pq.shape[0] * pq.shape[1]:]
         corner_n = np.broadcast_to(np.take(node_normals, f[pf], axis=0), tri.shape).copy()
         corner_n[:, rows, pc] = dq[:, owner]
-        st = _steepness(tri, corner_n, dn[pq.shape[0] * pq.shape[1]:].reshape(tri.shape[:2] + (3,)))
+        st = _steepness(tri, corner_n, dc.reshape(tri.shape[:2] + (3,)))
         fn = np.cross(tri[..., 1, :] - tri[..., 0, :], tri[..., 2, :] - tri[..., 0, :])
         turned = ((np.minimum((fn * ref[pf][None]).sum(axis=2), (fn * start_n[pf][None]).sum(axis=2)) <= 0)) & ~flagged0[pf][None]
         sm, good = _angle_counts(tri)
@@ -1371,10 +1379,11 @@ def adapt(
     against_springs = None
     if iterations and steep_cos is not None:
         t0 = time.perf_counter()
-        data = _data_normals(surface, x, f, indptr, nbr, centre, mesh_side)
+        data = _data_normals(surface, x, f, indptr, nbr, centre, mesh_side, nrm)
         if data is not None:
             normal_at, node_normals, near = data
-            xs, ns, moved, turned = _flatten_steep(x, f, nrm, ref, indptr, nbr, on_border, project_once, normal_at, node_normals, float(steep_cos), sliver_deg)
+            xs, ns, moved, turned = _flatten_steep(x, f, nrm, ref, indptr, nbr, on_border, project_once, normal_at, node_normals, float(steep_cos), sliver_deg,
+                                                  exact_normals=mesh_side is not None)
             steep_moved = int(moved.sum())
             if steep_moved:
                 unfolded += turned
