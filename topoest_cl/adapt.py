@@ -804,15 +804,20 @@ class _DeviceSteps:
         return self.positions(), disp.reshape(self.iterations, self.n).max(axis=1).astype(np.float64), int(stop.sum())
 
 
-def _min_angles(p: np.ndarray) -> np.ndarray:
-    """Smallest interior angle (degrees) of triangles ``p (..., 3, 3)``."""
-    out = None
+def _corner_angles(p: np.ndarray) -> list[np.ndarray]:
+    """Interior angles (degrees) at the three corners of triangles ``p (..., 3, 3)``, each ``(...)``."""
+    out = []
     for i in range(3):
         u = p[..., (i + 1) % 3, :] - p[..., i, :]
         w = p[..., (i + 2) % 3, :] - p[..., i, :]
-        a = np.degrees(np.arctan2(np.linalg.norm(np.cross(u, w), axis=-1), (u * w).sum(axis=-1)))
-        out = a if out is None else np.minimum(out, a)
+        out.append(np.degrees(np.arctan2(np.linalg.norm(np.cross(u, w), axis=-1), (u * w).sum(axis=-1))))
     return out
+
+
+def _min_angles(p: np.ndarray) -> np.ndarray:
+    """Smallest interior angle (degrees) of triangles ``p (..., 3, 3)``."""
+    a, b, c = _corner_angles(p)
+    return np.minimum(np.minimum(a, b), c)
 
 
 #: Candidate moves of the sliver pass: fractions of the step to the
@@ -937,8 +942,8 @@ def _relax_slivers(x, f, onrm, ref, indptr, nbr, on_border, project, target: flo
 #: data's oriented normal is under this at three of its four probes (its
 #: centroid and corners): nearly edge-on, or turned over.  Measured on 17
 #: random K and seeds (of 1,112) that kept a face against the input mesh's
-#: normals after adaptation: 10 such faces were; on the data files at K =
-#: 100-800 (seed 0) 0-10 faces a mesh are, on thin rims and creases.
+#: normals after adaptation: the pass clears 9; on the data files at K =
+#: 100-800 (seed 0) it moves 0-8 nodes a mesh, on thin rims and creases.
 STEEP_COS = 0.1
 
 
@@ -1018,15 +1023,9 @@ def _mesh_steepness(x: np.ndarray, f: np.ndarray, node_normals: np.ndarray, norm
 def _angle_counts(tri: np.ndarray, lo: float = 45.0, hi: float = 75.0) -> tuple[np.ndarray, np.ndarray]:
     """Triangles ``tri (..., 3, 3)`` -> smallest angle (degrees) and the
     number of angles in [lo, hi], each ``(...)``."""
-    small = None
-    good = 0
-    for i in range(3):
-        u = tri[..., (i + 1) % 3, :] - tri[..., i, :]
-        w = tri[..., (i + 2) % 3, :] - tri[..., i, :]
-        a = np.degrees(np.arctan2(np.linalg.norm(np.cross(u, w), axis=-1), (u * w).sum(axis=-1)))
-        small = a if small is None else np.minimum(small, a)
-        good = good + ((a >= lo) & (a <= hi))
-    return small, good
+    a, b, c = _corner_angles(tri)
+    good = sum(((x >= lo) & (x <= hi)).astype(np.int64) for x in (a, b, c))
+    return np.minimum(np.minimum(a, b), c), good
 
 
 def _flatten_steep(x, f, nrm, ref, indptr, nbr, on_border, project, normal_at, node_normals, steep_cos: float, min_angle: float,
@@ -1036,8 +1035,8 @@ def _flatten_steep(x, f, nrm, ref, indptr, nbr, on_border, project, normal_at, n
     where the nodes' own normals, carried along the mesh, no longer tell)
     each try the sliver pass's moves in their tangent plane, projected onto
     the surface; a move is taken where it leaves fewer such faces around the
-    node, turns no other face over against its orientation reference
-    ``ref (T, 3)`` (the adaptation's), and keeps the smallest
+    node, turns no other face over (against its orientation reference
+    ``ref (T, 3)``, the adaptation's, or its normal before the pass), and keeps the smallest
     angle around it at least ``min_angle`` (or where it was); of those the
     one with most angles in [45, 75] degrees.  Per round an independent
     set of nodes moves.  ``normal_at``, ``node_normals``: the data's normals
