@@ -284,13 +284,21 @@ def _data_side(surface, hint: np.ndarray, nrm: np.ndarray, vn: np.ndarray, side:
     sample's (:data:`NODE_AGREE`), keep ``side``."""
     on, region = surface.oriented_normals()
     o, rg = np.take(on, hint, axis=0), np.take(region, hint)
-    agree = np.einsum("ij,ij->i", vn, o) / np.maximum(np.linalg.norm(vn, axis=1), 1e-300)
-    vote = np.bincount(rg, weights=agree, minlength=int(region.max()) + 1)
-    weight = np.bincount(rg, weights=np.abs(agree), minlength=vote.size)
-    sure = np.abs(vote) >= REGION_VOTE * np.maximum(weight, 1e-300)
+    sign = _region_signs(vn, o, rg, int(region.max()) + 1)[rg]
     dot = np.einsum("ij,ij->i", nrm, o)
-    data = np.where(dot * np.sign(vote)[rg] < 0, -1.0, 1.0)[:, None]
-    return np.where((sure[rg] & (np.abs(dot) > NODE_AGREE))[:, None], data, side)
+    data = np.where(dot * sign < 0, -1.0, 1.0)[:, None]
+    return np.where(((sign != 0) & (np.abs(dot) > NODE_AGREE))[:, None], data, side)
+
+
+def _region_signs(vn: np.ndarray, o: np.ndarray, rg: np.ndarray, n_regions: int) -> np.ndarray:
+    """Each data region's sign ``(n_regions,)`` (+-1; 0 without a clear
+    vote, :data:`REGION_VOTE`): the vote of its nodes' mesh normals ``vn
+    (V, 3)`` against the oriented normals ``o (V, 3)`` of their nearest
+    samples, in regions ``rg (V,)``."""
+    agree = np.einsum("ij,ij->i", vn, o) / np.maximum(np.linalg.norm(vn, axis=1), 1e-300)
+    vote = np.bincount(rg, weights=agree, minlength=n_regions)
+    weight = np.bincount(rg, weights=np.abs(agree), minlength=n_regions)
+    return np.where(np.abs(vote) >= REGION_VOTE * np.maximum(weight, 1e-300), np.sign(vote), 0.0)
 
 
 #: At most this many rounds of :func:`_side_repair`.
@@ -967,11 +975,7 @@ def _data_normals(surface, x: np.ndarray, f: np.ndarray, indptr: np.ndarray, nbr
     on, region = surface.oriented_normals()
     vn = _ring_normals(_face_normals(x, f), f, indptr, nbr)
     h = surface.nearest(x + centre)
-    o, rg = np.take(on, h, axis=0), np.take(region, h)
-    agree = np.einsum("ij,ij->i", vn, o) / np.maximum(np.linalg.norm(vn, axis=1), 1e-300)
-    vote = np.bincount(rg, weights=agree, minlength=int(region.max()) + 1)
-    weight = np.bincount(rg, weights=np.abs(agree), minlength=vote.size)
-    sign = np.where(np.abs(vote) >= REGION_VOTE * np.maximum(weight, 1e-300), np.sign(vote), 0.0)
+    sign = _region_signs(vn, np.take(on, h, axis=0), np.take(region, h), int(region.max()) + 1)
 
     def at_samples(hh: np.ndarray) -> np.ndarray:
         return np.take(on, hh, axis=0) * np.take(sign, np.take(region, hh))[:, None]
