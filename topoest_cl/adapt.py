@@ -958,8 +958,9 @@ STEEP_COS = 0.1
 def _data_normals(surface, x: np.ndarray, f: np.ndarray, indptr: np.ndarray, nbr: np.ndarray, centre: np.ndarray,
                   mesh_side: float | None, nrm: np.ndarray):
     """The data's unit normals on the mesh's side: ``normal_at(q (Q, 3)) ->
-    (Q, 3)`` at centred points, the same at the nodes ``x`` ``(V, 3)``, and
-    the nodes' nearest samples ``(V,)`` (None on a mesh).  An input mesh's
+    (Q, 3)`` at centred points, the same at the nodes ``x`` ``(V, 3)``, the
+    nodes' nearest samples ``(V,)`` and their mesh normals over two rings
+    ``(V, 3)`` (both None on a mesh).  An input mesh's
     normal is the closest point's (at the nodes the adaptation's own,
     ``nrm``, which its projection found there); a point cloud's is the oriented normal
     (:func:`normals.orient_normals`) of the nearest sample, each region
@@ -969,7 +970,7 @@ def _data_normals(surface, x: np.ndarray, f: np.ndarray, indptr: np.ndarray, nbr
         def at_mesh(q: np.ndarray) -> np.ndarray:
             return surface.project_with_normals(q + centre)[1] * mesh_side
 
-        return at_mesh, nrm.copy(), None
+        return at_mesh, nrm.copy(), None, None
     if not hasattr(surface, "oriented_normals") or not hasattr(surface, "nearest"):
         return None
     on, region = surface.oriented_normals()
@@ -980,7 +981,7 @@ def _data_normals(surface, x: np.ndarray, f: np.ndarray, indptr: np.ndarray, nbr
     def at_samples(hh: np.ndarray) -> np.ndarray:
         return np.take(on, hh, axis=0) * np.take(sign, np.take(region, hh))[:, None]
 
-    return (lambda q: at_samples(surface.nearest(q + centre))), at_samples(h), h
+    return (lambda q: at_samples(surface.nearest(q + centre))), at_samples(h), h, vn
 
 
 def _cosines(fn: np.ndarray, dn: np.ndarray) -> np.ndarray:
@@ -1360,7 +1361,7 @@ def adapt(
         slivers = 0
     if steps is not None and not (iterations and sliver_deg > 0):
         nrm = steps.normals()
-    def turned_over(x: np.ndarray, nrm: np.ndarray, near: np.ndarray | None) -> np.ndarray:
+    def turned_over(x: np.ndarray, nrm: np.ndarray, near: np.ndarray | None, vn: np.ndarray | None = None) -> np.ndarray:
         # against the normal at each of its nodes, or at two and their mean
         # where no two of them stand over 120 degrees apart (at a crease one
         # node's normal can stand across: the fandisk points, K = 400, seed
@@ -1369,7 +1370,8 @@ def adapt(
         # side, and finer patches do not undo it
         if not is_mesh and hasattr(surface, "oriented_normals"):
             # each node's side again, from the data at its last place
-            vn = _ring_normals(_face_normals(x, f), f, indptr, nbr)
+            if vn is None:
+                vn = _ring_normals(_face_normals(x, f), f, indptr, nbr)
             nrm = nrm * _data_side(surface, surface.nearest(x + centre) if near is None else near, nrm, vn, np.ones((len(x), 1)))
         fn = _face_normals(x, f)
         nf = np.take(nrm, f, axis=0)
@@ -1378,25 +1380,26 @@ def adapt(
         return (dots <= 0).all(axis=1) | (((dots <= 0).sum(axis=1) >= 2) & (dots.sum(axis=1) <= 0) & (apart > -0.5))
 
     steep_moved = 0
-    near = None
+    near = vn = None
     against_springs = None
     if iterations and steep_cos is not None:
         t0 = time.perf_counter()
         data = _data_normals(surface, x, f, indptr, nbr, centre, mesh_side, nrm)
         if data is not None:
-            normal_at, node_normals, near = data
+            normal_at, node_normals, near, vn = data
             xs, ns, moved, turned = _flatten_steep(x, f, nrm, ref, indptr, nbr, on_border, project_once, normal_at, node_normals, float(steep_cos), sliver_deg,
                                                   exact_normals=mesh_side is not None)
             steep_moved = int(moved.sum())
             if steep_moved:
                 unfolded += turned
-                against_springs = turned_over(x, nrm, near)
-                x, nrm = xs, ns
+                against_springs = turned_over(x, nrm, near, vn)
+                x, nrm, vn = xs, ns, None
                 if near is not None:
                     near = near.copy()
                     near[moved] = surface.nearest(x[moved] + centre)
         timings["steep"] = time.perf_counter() - t0
-    against = turned_over(x, nrm, near)
+    # (the ring normals found for the pass serve where it moved nothing)
+    against = turned_over(x, nrm, near, vn)
     out = x + centre
     out[fixed] = x0[fixed]  # exactly, not up to the centring round-off
     return AdaptResult(
