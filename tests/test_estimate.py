@@ -79,6 +79,8 @@ def test_double_torus(k):
     ("bun000.ply", 146, 523, 0, 1),
     ("bun000.ply", 260, 74987, 0, 1),
     ("rocker-arm.obj", 196, 87146, 1, 0),
+    ("rocker-arm.obj", 567, 1663, 1, 0),
+    ("rocker-arm.obj", 231, 5895, 1, 0),
     ("fandisk.obj", 538, 16727, 0, 0),
     ("fandisk.obj", 630, 71477, 0, 0),
 ])
@@ -88,7 +90,14 @@ def test_cases_found_exploring_random_k_and_seeds(name, k, seed, genus, loops):
     the dual; its rim was "filled" by the same face again, a duplicate);
     the rocker arm points kept a 7-patch hole open whose second fill lies
     on the data everywhere but over a crease (54 and 73 degrees from two
-    patches' planes, over the 45 that a partial fill allows).  The fandisk
+    patches' planes, over the 45 that a partial fill allows).  At K = 567
+    the rocker arm's refined dual had a hole of 61 patches, long enough for
+    the rim of a strip of data, and 59 % of them with a false border point
+    (its rows of samples): kept open by the strip rule's 50 % then, filled
+    now (:data:`~topoest_cl.polyhedron.STRIP_SHARE`).  At K = 231 a 10-patch
+    hole over a sampling gap, 30 % of its patches with a border point, was
+    kept as an opening; loops under half are refined now
+    (:data:`~topoest_cl.pipeline.FALSE_OPENING_SHARE`).  The fandisk
     points made a handle at 2 of about 300 draws: the graph had an edge
     across a groove (0.2 long, 1.1 round by the surface), offset 0.46 and
     0.95 of its length along the two normals, under the 0.5 cut for one."""
@@ -692,3 +701,21 @@ def test_refine_splits_exactly_the_named_patches(bunny_points):
     d = ((bunny_points[:, None, :] - q.centroids[None]) ** 2).sum(-1)
     assert (d[np.arange(len(d)), q.labels] <= d.min(1) * (1 + 1e-4) + 1e-12).all()
     assert refine(bunny_points, p, np.array([], np.int64)) is p
+
+
+def test_no_round_is_run_again_where_nothing_can_be_split(monkeypatch):
+    """bun000 at K = 2521 (16 points per patch; seed 77671, found exploring):
+    33 faces against the data, round patches too small to split in two
+    (:func:`refine` hands back the partition as it was).  The fold rounds ran
+    that same meshing and adaptation 5 more times (2.3 s for nothing); now
+    none, and the result is the same."""
+    import topoest_cl.pipeline as P
+
+    calls = []
+    real = P._mesh
+    monkeypatch.setattr(P, "_mesh", lambda *a, **kw: calls.append(a[1].k) or real(*a, **kw))
+    pts = io.read_points(data_file("bun000.ply"))
+    r = estimate(pts, 2521, seed=77671)
+    assert calls == [2521] and r.stats["fold_rounds"] == 0
+    t = assert_cts(r, genus=0, components=None)
+    assert t.boundary_loops >= 1

@@ -382,7 +382,13 @@ def _mesh_refined(prep: _Prepared, part, k: int, **kw) -> TopologyResult:
         if fold_patches.size == 0:
             break
         try:
-            part = refine(prep.surface.points, part, fold_patches, seed=kw["seed"], device=kw["device"])
+            finer = refine(prep.surface.points, part, fold_patches, seed=kw["seed"], device=kw["device"])
+            if finer is part:
+                # none of the patches could be split (under twice the
+                # minimum points each): every further round would be this
+                # one again (bun000, K = 2521, seed 77671: 5 rounds, 2.3 s)
+                break
+            part = finer
             res, coarse, part, labels, more = _topology_rounds(prep, part, k, first=False, **kw0)
             (res, coarse, part, labels, more), n_shape = _shape_rounds(prep, k, (res, coarse, part, labels, more), fold_ref, **kw0)
             shape["shape_rounds"] += n_shape
@@ -508,7 +514,10 @@ def _topology_rounds(prep: _Prepared, part, k: int, *, device, seed: int, first:
     for _ in range(REFINE_ROUNDS):
         if coarse.size == 0:
             break
-        part = refine(prep.surface.points, part, coarse, seed=seed, device=device)
+        finer = refine(prep.surface.points, part, coarse, seed=seed, device=device)
+        if finer is part:
+            break  # nothing could be split: the same round again
+        part = finer
         refined += int(coarse.size)
         res, coarse, labels = _mesh(prep, part, k, refine_openings=False, **kw0)
         rounds.append((res, coarse, part, labels))
@@ -599,7 +608,10 @@ def _shape_rounds(prep: _Prepared, k: int, rounds: tuple, ref: tuple[int, bool] 
         np.maximum.at(far, part.labels, np.abs(point_to_mesh(sp, r.initial_vertices, r.faces)))
         split = np.argsort(-far, kind="stable")[: max(1, int(SHAPE_SPLIT_SHARE * part.k))]
         try:
-            part = refine(sp, part, split, seed=seed, device=device)
+            finer = refine(sp, part, split, seed=seed, device=device)
+            if finer is part:
+                break  # nothing could be split: the same round again
+            part = finer
             res2, coarse2, part2, labels2, more = _topology_rounds(prep, part, k, first=False, device=device, seed=seed)
         except RuntimeError:
             break
@@ -646,8 +658,10 @@ def _on_data_border(surface: Surface, labels: np.ndarray, which: np.ndarray) -> 
 #: share of its patches on the data's border is none: the data goes on
 #: around it, and the patches are too coarse to follow (measured here: the
 #: openings of bun000, the bunny's base, a disk and an open cylinder at 0.89
-#: to 1.0; a double torus at K = 34, 2 patches round a tube, 0).
-FALSE_OPENING_SHARE = 0.25
+#: to 1.0; a double torus at K = 34, 2 patches round a tube, 0; the closed
+#: rocker arm points at K = 231, seed 5895, a sampling gap 10 patches
+#: round, 0.3, whose rows of samples give false border points).
+FALSE_OPENING_SHARE = 0.5
 
 
 def _false_openings(surface: Surface, labels: np.ndarray, dual) -> np.ndarray:

@@ -485,6 +485,12 @@ BORDER_SHARE = 0.5
 #: piece 3.8; every other hole on the tested files and shapes at most 1.1
 #: (the bunny's base 0.5), but an open disk's rim 3.5 (an opening anyway).
 STRIP_RIM = 2.5
+#: ... and at least this share of its patches hold a point on the data's
+#: border (the point-cloud test, rougher than a mesh's, :data:`BORDER_SHARE`).
+#: Measured here: bun000's strip rims and openings 0.89-1.0; a hole of 61
+#: patches on the closed rocker arm points (K = 567, seed 1663, 2.55
+#: sqrt(N)), whose rows of samples give false border points, 0.59.
+STRIP_SHARE = 0.75
 
 
 def border_shares(loops: "list[np.ndarray]", labels: np.ndarray, border) -> np.ndarray:
@@ -925,7 +931,7 @@ def build_dual(
         for loop in loops:
             lp = np.array(loop)
             if strip_border is not None and len(loop) >= STRIP_RIM * np.sqrt(comp_size[comp_of[lp[0]]]):
-                if border_share(lp, labels, strip_border) >= BORDER_SHARE:
+                if border_share(lp, labels, strip_border) >= STRIP_SHARE:
                     kept_open.add(tuple(sorted(loop)))
                     openings.add(tuple(sorted(loop)))
                     continue
