@@ -480,7 +480,9 @@ def test_adapted_nodes_end_on_the_fit_of_their_nearest_sample(bunny_points):
 def test_border_nodes_slide_along_the_border():
     """On a disk (border: the unit circle) border nodes move along the border,
     stay on it, keep their order, hold still at corners, and the border's
-    triangles improve."""
+    triangles improve.  The border band (``triangulation.border_band``)
+    puts the border on the data's own: its nodes slide along their
+    neighbours' chord and go back onto the data's border line at the end."""
     from topoest_cl.adapt import border_lines
     from topoest_cl.report import quality
 
@@ -495,18 +497,30 @@ def test_border_nodes_slide_along_the_border():
     corner = ~border_lines(w, be)[border, :3].any(axis=1)
     np.testing.assert_array_equal(x[border[corner]], w[border[corner]])
     # they stay by the border of the data (the unit circle): sliding along a
-    # chord of a zigzag border moves a node inward by a fraction of an edge
+    # chord of a zigzag border moves a node inward by a fraction of an edge;
+    # the line through the two border samples nearest a node that slid far
+    # lies a little outside the circle (measured: one node, 0.023 edge)
     rad0, rad1 = np.linalg.norm(w[border, :2], axis=1), np.linalg.norm(x[border, :2], axis=1)
-    assert rad1.max() <= 1.0 + 1e-3 and np.abs(x[border, 2]).max() < 1e-3
-    # (outward, towards the circle, a node may go further: measured 0.39 edge)
-    assert abs(rad1.mean() - rad0.mean()) < 0.05 * edge and (rad0 - rad1).max() < 0.3 * edge
-    # same cyclic order around the circle
+    assert rad1.max() <= 1.0 + 0.05 * edge and np.abs(x[border, 2]).max() < 1e-3
+    # the band's nodes are the data's own border samples from the start
+    # (measured: 97 of 98; at radii 0.95-1, the sampling's own rim)
+    from scipy.spatial import cKDTree
+
+    assert (cKDTree(shapes.disk()).query(w[border])[0] < 1e-12).mean() > 0.9
+    # (outward, towards the circle, a node may go further: measured 0.39 edge;
+    # inward, a band node goes back onto the line of the border samples
+    # nearest where it slid, whose rim is ragged, radii 0.965-1: measured
+    # 0.33 edge)
+    assert abs(rad1.mean() - rad0.mean()) < 0.05 * edge and (rad0 - rad1).max() < 0.4 * edge
+    # same cyclic order around the circle (a node may slide across the cut at -pi)
     a0, a1 = np.arctan2(w[border, 1], w[border, 0]), np.arctan2(x[border, 1], x[border, 0])
-    np.testing.assert_array_equal(np.argsort(a0), np.argsort(a1))
+    o0, o1 = np.argsort(a0), np.argsort(a1)
+    np.testing.assert_array_equal(np.roll(o1, -int(np.flatnonzero(o1 == o0[0])[0])), o0)
     near = np.isin(r.faces, border).any(axis=1)
-    # measured: 62.7 % of their angles in [45, 75] before, 71.8 % with the
-    # border held fixed, 85.6 % sliding, 89.8 % with the rest lengths renewed
-    assert quality(x, r.faces[near])["angles_45_75"] > 0.8
+    # measured with the band: 35.6 % of their angles in [45, 75] before,
+    # 55.9 % with the border held fixed, 76.9 % sliding (without the band,
+    # whose nodes next to the border have 7 faces or 4-5: 62.7, 71.8, 89.8 %)
+    assert quality(x, r.faces[near])["angles_45_75"] > 0.7
     assert not np.array_equal(x, w)
 
 
@@ -697,21 +711,27 @@ def test_steep_pass_on_an_input_mesh():
     assert (probe_dots(a.vertices, r.faces, truth) < 0).all(axis=0).sum() == 0
 
 
-def test_fold_round_may_close_a_hole_round_many_folds(monkeypatch):
+def test_fold_round_may_close_a_hole_round_many_folds():
     """Rocker arm points, K = 312 (32 points a patch: no reference shape),
     seed 42681: the topology's second round opened a hole, and 53 faces
     round it stood turned over; the first fold round closed it and left
     none.  Where the first mesh leaves that many, a round may close loops
-    (same genus and components); without that the hole and the folds stay."""
-    from topoest_cl import pipeline
+    (same genus and components; :func:`pipeline._same_shape`).  The hole
+    itself is refined in the topology rounds now (under half its patches
+    hold a border point: ``FALSE_OPENING_SHARE``), so the rule is shown on
+    the shapes themselves."""
+    from topoest_cl.pipeline import _same_shape
 
     v = io.read_points(data_file("rocker-arm.obj"))
     r = estimate(v, 312, seed=42681)
     assert r.stats["reference_genus"] == -1 and r.stats["fold_rounds"] >= 1
     assert (r.stats["genus"], r.stats["boundary_loops"], r.stats["faces_against"]) == (1, 0, 0)
-    monkeypatch.setattr(pipeline, "FOLD_RESHAPE_AGAINST", 10**9)
-    r0 = estimate(v, 312, seed=42681)
-    assert r0.stats["boundary_loops"] == 1 and r0.stats["faces_against"] >= 10
+    first, closed = (1, 1, 1), (1, 0, 1)
+    assert _same_shape(closed, first, None, many_against=True)
+    assert not _same_shape(closed, first, None, many_against=False)
+    assert not _same_shape((1, 2, 1), first, None, many_against=True)  # more loops: never
+    assert not _same_shape((2, 0, 1), first, None, many_against=True)  # another genus: never
+    assert _same_shape((1, 2, 1), first, (1, False)) and not _same_shape(closed, first, (1, True))
 
 
 def test_fold_rounds_refine_the_patches_round_the_ears(bunny_points, monkeypatch):
