@@ -22,6 +22,33 @@ def test_point_border_is_the_rim_of_a_disk():
     assert not b[r < 1.0 - 2.0 * spacing].any()  # nothing inside
 
 
+def test_border_project_onto_a_disks_rim():
+    """Points near the rim go onto the line of the two border samples nearest
+    them (on the rim to within the sampling's raggedness); the middle of
+    the disk, with no border sample near, gets NaN."""
+    p = shapes.disk(8000, seed=3)
+    s = PointSurface(p, point_normals(p))
+    ang = np.linspace(0.0, 2.0 * np.pi, 50, endpoint=False)
+    q = np.c_[0.99 * np.cos(ang), 0.99 * np.sin(ang), np.zeros(50)]
+    b = s.border_project(q)
+    assert not np.isnan(b).any()
+    spacing = float(np.median(s.spacing))
+    assert np.abs(np.linalg.norm(b[:, :2], axis=1) - 1.0).max() < 2.0 * spacing
+    assert np.isnan(s.border_project(np.zeros((1, 3)))).all()
+
+
+def test_mesh_border_project_is_the_closest_point_on_the_border_edges():
+    xs, ys = np.meshgrid(np.arange(5.0), np.arange(5.0))
+    v = np.c_[xs.ravel(), ys.ravel(), np.zeros(25)]
+    i = (np.arange(4)[None, :] + 5 * np.arange(4)[:, None]).ravel()
+    f = np.concatenate([np.c_[i, i + 1, i + 6], np.c_[i, i + 6, i + 5]])
+    s = MeshSurface(v, f, np.tile([0.0, 0.0, 1.0], (25, 1)))
+    q = np.array([[2.3, -0.4, 0.1], [0.2, 1.7, 0.0], [4.6, 3.2, -0.2]])
+    np.testing.assert_allclose(s.border_project(q), [[2.3, 0.0, 0.0], [0.0, 1.7, 0.0], [4.0, 3.2, 0.0]], atol=1e-12)
+    closed = MeshSurface(*io.read_mesh(data_file("rocker-arm.obj")), np.zeros((1, 3)))
+    assert np.isnan(closed.border_project(q)).all()
+
+
 def test_closed_surfaces_have_almost_no_point_border():
     for p in (shapes.sphere(8000, seed=1), shapes.torus(12000, seed=2)):
         s = PointSurface(p, point_normals(p))

@@ -858,7 +858,56 @@ def _candidate_moves(x: np.ndarray, nrm: np.ndarray, ids: np.ndarray, indptr: np
     return pq, nq
 
 
-def _relax_slivers(x, f, onrm, ref, indptr, nbr, on_border, project, target: float, stuck=None, rounds: int = 20):
+def _data_border_nodes(x: np.ndarray, movable: np.ndarray, surface, centre: np.ndarray, tol: float) -> np.ndarray:
+    """``(V,) bool``: the ``movable`` border nodes that lie on the data's
+    own border (within ``tol`` of :meth:`Surface.border_project`; the band
+    vertices of :func:`triangulation.border_band`), not half a patch in."""
+    out = np.zeros(len(x), bool)
+    idx = np.flatnonzero(movable)
+    if idx.size == 0 or not hasattr(surface, "border_project"):
+        return out
+    try:
+        p = surface.border_project(x[idx] + centre) - centre
+    except NotImplementedError:
+        return out
+    out[idx] = np.linalg.norm(p - x[idx], axis=1) <= tol
+    return out
+
+
+def _snap_to_border(x: np.ndarray, nrm: np.ndarray, f: np.ndarray, ref: np.ndarray, nodes: np.ndarray, surface, centre: np.ndarray, project,
+                    rounds: int = 4) -> tuple[np.ndarray, np.ndarray, int]:
+    """Border ``nodes`` back onto the data's border line after sliding along
+    their neighbours' chord (on a convex border that takes them out past
+    the data by a few per cent of an edge; a disk at K = 200: 0.6 % of its
+    radius), then onto the surface (``project``), each where no face of it
+    turns against ``ref``.  Returns the positions, their normals and the
+    number of nodes moved."""
+    idx = np.flatnonzero(nodes)
+    if idx.size == 0:
+        return x, nrm, 0
+    p = surface.border_project(x[idx] + centre) - centre
+    ok = ~np.isnan(p).any(axis=1)
+    idx, p = idx[ok], p[ok]
+    if idx.size == 0:
+        return x, nrm, 0
+    p, pn = project(p)
+    move = np.ones(idx.size, bool)
+    for _ in range(rounds):
+        xn = x.copy()
+        xn[idx[move]] = p[move]
+        turned = (_face_normals(xn, f) * ref).sum(axis=1) <= 0
+        bad = np.zeros(len(x), bool)
+        bad[f[turned].reshape(-1)] = True
+        if not (bad[idx] & move).any():
+            nn = nrm.copy()
+            sign = np.where((pn[move] * nrm[idx[move]]).sum(axis=1) < 0, -1.0, 1.0)[:, None]
+            nn[idx[move]] = pn[move] * sign
+            return xn, nn, int(move.sum())
+        move &= ~bad[idx]
+    return x, nrm, 0
+
+
+def _relax_slivers(x, f, onrm, ref, indptr, nbr, on_border, project, target: float, stuck=None, rounds: int = 20, slide=None):
     """Nodes of triangles with an angle below ``target`` degrees (left by the
     springs: a node stopped by the fold guard, two junctions close together
     on a sharp bend) each try a few moves in their tangent plane (towards
@@ -869,6 +918,11 @@ def _relax_slivers(x, f, onrm, ref, indptr, nbr, on_border, project, target: flo
     a triangle.  Faces ``stuck`` ``(T,) bool`` against the surface (the
     unfolding could not turn them) count as the worst slivers, so a move
     that turns them is taken.  Only the triangles around such nodes are evaluated.
+    ``slide``: border nodes ``(V,) bool`` that may move along the data's
+    border too, and the function that puts points back onto it (``(Q, 3)``
+    -> ``(Q, 3)``, NaN where none is near): the border band's nodes, whose
+    faces the springs leave thin where the band meets the old border
+    (bunny points, K = 800, seed 4: 17.8 degrees).
     Returns positions, the number of nodes moved and of faces turned over."""
     x, onrm = x.copy(), onrm.copy()
     n = len(x)
@@ -898,7 +952,7 @@ def _relax_slivers(x, f, onrm, ref, indptr, nbr, on_border, project, target: flo
             break
         move = np.zeros(n, bool)
         move[f[bad].reshape(-1)] = True
-        move &= ~on_border
+        move &= ~on_border | (slide[0] if slide is not None else False)
         ids = np.flatnonzero(move)
         if ids.size == 0:
             break
@@ -910,6 +964,15 @@ def _relax_slivers(x, f, onrm, ref, indptr, nbr, on_border, project, target: flo
         pf, pc = order[slot] // 3, order[slot] % 3
         w0 = np.minimum.reduceat(ang[pf], start)
         pq, nq = _candidate_moves(x, onrm, ids, indptr, nbr, mean_edge[ids], project)
+        lost = np.zeros(pq.shape[:2], bool)
+        if slide is not None and on_border[ids].any():
+            # a border node's candidates go back onto the data's border
+            sb = np.flatnonzero(on_border[ids])
+            qb = slide[1](pq[:, sb].reshape(-1, 3))
+            lost[:, sb] = np.isnan(qb).any(axis=1).reshape(len(pq), -1)
+            pb, nb_ = project(np.where(np.isnan(qb), 0.0, qb))
+            nb_ *= np.where((nb_ * np.repeat(onrm[ids[sb]][None], len(pq), axis=0).reshape(-1, 3)).sum(axis=1) < 0, -1.0, 1.0)[:, None]
+            pq[:, sb], nq[:, sb] = pb.reshape(len(pq), -1, 3), nb_.reshape(len(pq), -1, 3)
         # each candidate's triangles, the moving corner replaced
         rows = np.arange(pf.size)
         tri = np.broadcast_to(x[f[pf]], (len(pq),) + (pf.size, 3, 3)).copy()
@@ -921,6 +984,7 @@ def _relax_slivers(x, f, onrm, ref, indptr, nbr, on_border, project, target: flo
         score = _min_angles(tri)
         score[(((fn * ref[pf][None]).sum(axis=2) <= 0) & ~folded0[pf]) | ((fn * nsum.sum(axis=2)).sum(axis=2) <= 0)] = -1.0
         score = np.minimum.reduceat(score, start, axis=1)  # (C, N)
+        score[lost] = -1.0
         best = score.argmax(axis=0)
         keep = score[best, np.arange(ids.size)] > w0
         p, nn = pq[best, np.arange(ids.size)], nq[best, np.arange(ids.size)]
@@ -1172,6 +1236,18 @@ def adapt(
     line = border_lines(x, border_edges)
     fixed = (line[:, 3] > 0.5) & ~line[:, :3].any(axis=1)  # border corners
     on_border = line[:, 3] > 0.5
+    # border nodes on the data's own border go back onto it at the end
+    on_data_border = _data_border_nodes(x, on_border & ~fixed, surface, centre, 1e-6 * float(rest.mean()) if rest.size else 0.0)
+    if on_data_border.any():
+        # where the band ends (a border neighbour half a patch in) the border
+        # turns inward: its last node stays put, as a corner (sliding, one at
+        # a disk's K = 200 went 0.95 edges inward, and nodes slid past their
+        # neighbours)
+        both = np.bincount(border_edges[on_data_border[border_edges].all(axis=1)].reshape(-1), minlength=len(x)) == 2
+        end = on_data_border & ~both
+        fixed |= end
+        line[end, :3] = 0.0
+        on_data_border &= ~end
     indptr, nbr, slot_edge = csr_adjacency(len(x), e, np.arange(len(e), dtype=np.float64))
     slot_edge = slot_edge.astype(np.int64)
     rest_slot = rest[slot_edge]
@@ -1348,19 +1424,19 @@ def adapt(
         pb.update(it1 - it0)
     if steps is not None:
         x, disp, reverted = steps.finish()
+        nrm = steps.normals()
     pb.close()
     timings["iterations"] = time.perf_counter() - t0
+    if on_data_border.any() and iterations:
+        x, nrm, _ = _snap_to_border(x, nrm, f, ref, on_data_border, surface, centre, project_once)
     if iterations and sliver_deg > 0:
         t0 = time.perf_counter()
-        if steps is not None:
-            nrm = steps.normals()
-        x, slivers, turned = _relax_slivers(x, f, nrm, ref, indptr, nbr, on_border, project_once, sliver_deg, stuck)
+        slide = (on_data_border, lambda q: surface.border_project(q + centre) - centre) if on_data_border.any() else None
+        x, slivers, turned = _relax_slivers(x, f, nrm, ref, indptr, nbr, on_border, project_once, sliver_deg, stuck, slide=slide)
         unfolded += turned
         timings["slivers"] = time.perf_counter() - t0
     else:
         slivers = 0
-    if steps is not None and not (iterations and sliver_deg > 0):
-        nrm = steps.normals()
     def turned_over(x: np.ndarray, nrm: np.ndarray, near: np.ndarray | None, vn: np.ndarray | None = None) -> np.ndarray:
         # against the normal at each of its nodes, or at two and their mean
         # where no two of them stand over 120 degrees apart (at a crease one

@@ -19,7 +19,7 @@ from .report import ANGLE_BINS, angle_histogram, quality
 from .subcluster import subcluster
 from .surface import MeshSurface, PointSurface, Surface, subdivide_midpoints
 from .topology import analyse, face_adjacency, orient_faces, surface_shape
-from .triangulation import fan_triangulate, patch_polygons
+from .triangulation import border_band, border_half_edges, border_points, fan_triangulate, patch_polygons, vertex_rings
 from .validate import MIN_POINTS_PER_PATCH, as_points, check_k
 
 
@@ -772,6 +772,7 @@ def _mesh(
     # the border with a single junction) hands its points to a neighbour; then patch
     # ids are renumbered so that patch i is mesh vertex i, polygon i, centroid i
     kept = vused[:kk]
+    verts, fan, band = _border_band(surface, labels, verts, fan, np.flatnonzero(kept))
     # a patch without a vertex beside an opening of the data is mostly a
     # ragged edge of open data, not a thin part: after the first round it is
     # not refined again (bunny, K = 800: 3 more rounds, 0.45 s, for nothing;
@@ -808,6 +809,11 @@ def _mesh(
     pid = np.cumsum(kept) - 1
     labels = np.where(labels >= 0, pid[np.maximum(labels, 0)], -1)
     polys = [vmap[p] for p, u in zip(patch_polygons(df, kk), kept) if u]
+    if (band >= 0).any():
+        # a border patch's polygon runs on round its new faces (its ring in the mesh)
+        moved = np.flatnonzero(band[: len(polys)] >= 0)
+        for x, ring in zip(moved.tolist(), vertex_rings(fan, moved)):
+            polys[x] = ring
     timings["mesh"] = time.perf_counter() - t0
 
     timings["adapt"] = 0.0
@@ -834,6 +840,7 @@ def _mesh(
         "hinges_cut": int(dual.stats.get("hinges", 0)),
         "rejoin_faces": int(dual.stats.get("rejoined", 0)),
         "valence_flips": int(dual.stats.get("valence_flips", 0)),
+        "border_band_vertices": int((band >= 0).sum()),
         "adapt_reverted_nodes": 0,
         "adapt_unfolded_faces": 0,
         "adapt_sliver_nodes": 0,
@@ -859,6 +866,27 @@ def _mesh(
         input_points=prep.pts_in,
         input_faces=prep.faces_in,
     ), coarse, labels
+
+
+def _border_band(surface: Surface, labels: np.ndarray, verts: np.ndarray, fan: np.ndarray, patch_of: np.ndarray) -> tuple:
+    """The fan mesh with its band out to the data's border
+    (:func:`triangulation.border_band`): on open data the fan stops half a
+    patch short of the border (bun000, K = 400: 7 % of its points over 1 %
+    of the diagonal from the mesh).  ``patch_of (K',)``: the patch of each
+    centroid vertex.  Returns the vertices, the faces and each old vertex's
+    band vertex ``(V,)`` (-1: none)."""
+    u, w, _ = border_half_edges(fan)
+    if u.size == 0:
+        return verts, fan, np.full(verts.shape[0], -1, np.int64)
+    nk = patch_of.size
+    on = np.zeros(int(labels.max()) + 1, bool)
+    ends = np.r_[u, w]
+    on[patch_of[ends[ends < nk]]] = True
+    idx = np.flatnonzero((labels >= 0) & on[np.maximum(labels, 0)])
+    idx = idx[surface.border(idx)]
+    e = border_points(verts, fan, nk, patch_of, surface.points[idx], labels[idx])
+    verts, fan, e_of = border_band(verts, fan, e)
+    return verts, fan, e_of
 
 
 def _unique_rows(points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

@@ -64,6 +64,11 @@ class Surface:
         """``(m,) bool``: is each point ``idx (m,)`` on a border of the data?"""
         raise NotImplementedError
 
+    def border_project(self, queries: np.ndarray) -> np.ndarray:
+        """The nearest point of the data's border line to each query ``(Q, 3)``
+        (NaN where no border is near)."""
+        raise NotImplementedError
+
 
 #: A neighbourhood whose smallest PCA eigenvalue is over this share of their
 #: sum (surface variation) is not one sheet: a thin part's two sides, a
@@ -344,6 +349,37 @@ class PointSurface(Surface):
         gaps = np.diff(np.concatenate([ang, ang[:, :1] + 2.0 * np.pi], axis=1), axis=1)
         return gaps.max(axis=1) > np.radians(gap_deg)
 
+    def border_project(self, queries: np.ndarray, k: int = 48) -> np.ndarray:
+        """Onto the line through the two border points (:meth:`border`) of
+        each query's ``k`` nearest input points that lie nearest it ``(Q, 3)``;
+        NaN where fewer than two are border points.  The border test's
+        answers are kept for the next call."""
+        q = np.asarray(queries, np.float64)
+        out = np.full(q.shape, np.nan)
+        kk = min(k, self.points.shape[0])
+        if q.shape[0] == 0 or kk < 2:
+            return out
+        _, nb = self.tree.query(q, kk, workers=_workers(len(q), kk))
+        nb = nb.reshape(len(q), -1)
+        known = getattr(self, "_border_known", None)
+        if known is None:
+            known = self._border_known = np.full(self.points.shape[0], -1, np.int8)
+        ask = np.unique(nb[known[nb] < 0])
+        if ask.size:
+            known[ask] = self.border(ask)
+        on = known[nb] == 1
+        # the rows come nearest first: the first two border points of each
+        first = np.argmax(on, axis=1)
+        on2 = on.copy()
+        on2[np.arange(len(q)), first] = False
+        second = np.argmax(on2, axis=1)
+        ok = on.sum(axis=1) >= 2
+        p1, p2 = self.points[nb[ok, first[ok]]], self.points[nb[ok, second[ok]]]
+        d = p2 - p1
+        t = np.einsum("ij,ij->i", q[ok] - p1, d) / np.maximum(np.einsum("ij,ij->i", d, d), 1e-300)
+        out[ok] = p1 + t[:, None] * d
+        return out
+
     def _fit(self, q: np.ndarray, allowed: np.ndarray | None, labels: np.ndarray | None, m: int) -> tuple[np.ndarray, ...]:
         """Weighted local quadric fits at ``q (Q, 3)``: centre, frame (e1, e2,
         normal), coefficients of z = a u^2 + b uv + c v^2 + d u + e v + f
@@ -580,6 +616,45 @@ class MeshSurface(Surface):
     def border(self, idx: np.ndarray) -> np.ndarray:
         """``(m,) bool``: points ``idx (m,)`` on a border edge of the input mesh."""
         return self._on_border[np.asarray(idx, np.int64)]
+
+    def border_project(self, queries: np.ndarray) -> np.ndarray:
+        """Closest points ``(Q, 3)`` on the border edges at the border vertex
+        nearest each query (NaN where the mesh has no border)."""
+        q = np.asarray(queries, np.float64)
+        out = np.full(q.shape, np.nan)
+        be = self.edges[self._edge_faces == 1]
+        if q.shape[0] == 0 or be.size == 0:
+            return out
+        if getattr(self, "_border_tree", None) is None:
+            from scipy.spatial import cKDTree
+
+            bv = np.unique(be)
+            # each border vertex's (at most two) border edges
+            two = np.full((self.points.shape[0], 2), -1, np.int64)
+            ends = be.reshape(-1)
+            order = np.argsort(ends, kind="stable")
+            se = ends[order]
+            first = np.r_[True, se[1:] != se[:-1]]
+            two[se[first], 0] = order[first] // 2
+            rank = np.arange(se.size) - np.maximum.accumulate(np.where(first, np.arange(se.size), 0))
+            two[se[rank == 1], 1] = order[rank == 1] // 2
+            self._border_tree = (cKDTree(self.points[bv]), bv, two, be)
+        tree, bv, two, be = self._border_tree
+        v = bv[tree.query(q)[1]]
+        best = np.full(len(q), np.inf)
+        for col in (0, 1):
+            ed = two[v, col]
+            ok = ed >= 0
+            a, b = self.points[be[ed[ok], 0]], self.points[be[ed[ok], 1]]
+            d = b - a
+            t = np.clip(np.einsum("ij,ij->i", q[ok] - a, d) / np.maximum(np.einsum("ij,ij->i", d, d), 1e-300), 0.0, 1.0)
+            c = a + t[:, None] * d
+            dist = np.linalg.norm(c - q[ok], axis=1)
+            rows = np.flatnonzero(ok)
+            better = dist < best[rows]
+            out[rows[better]] = c[better]
+            best[rows[better]] = dist[better]
+        return out
 
     def restrict(self, keep: np.ndarray) -> "MeshSurface":
         remap = np.full(self.points.shape[0], -1, np.int64)
