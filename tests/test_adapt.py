@@ -512,8 +512,12 @@ def test_border_nodes_slide_along_the_border():
     # nearest where it slid, whose rim is ragged, radii 0.965-1: measured
     # 0.33 edge)
     assert abs(rad1.mean() - rad0.mean()) < 0.05 * edge and (rad0 - rad1).max() < 0.4 * edge
-    # same cyclic order around the circle (a node may slide across the cut at -pi)
-    a0, a1 = np.arctan2(w[border, 1], w[border, 0]), np.arctan2(x[border, 1], x[border, 0])
+    # same cyclic order round the circle (a node may slide across the cut at
+    # -pi): of the nodes on the rim, where the band ends the border turns in
+    # to the fan's border half a patch inside, whose nodes a rim node passes
+    # in angle without crossing them
+    rim = border[rad0 > 0.95]
+    a0, a1 = np.arctan2(w[rim, 1], w[rim, 0]), np.arctan2(x[rim, 1], x[rim, 0])
     o0, o1 = np.argsort(a0), np.argsort(a1)
     np.testing.assert_array_equal(np.roll(o1, -int(np.flatnonzero(o1 == o0[0])[0])), o0)
     near = np.isin(r.faces, border).any(axis=1)

@@ -72,6 +72,11 @@ def test_band_ramps_where_a_point_is_missing_and_drops_a_bad_one():
     assert analyse(v2, f2).boundary_loops == 1
     assert e_of[bottom[2]] < 0 and e_of[bottom[4]] < 0
     assert (e_of[bottom[[0, 1, 3, 5]]] >= 0).all()
+    # the vertex alone between two band vertices closes its notch
+    lone = sorted([bottom[2], e_of[bottom[1]], e_of[bottom[3]]])
+    assert lone in np.sort(f2, axis=1).tolist()
+    u, w, _ = border_half_edges(f2)
+    assert bottom[2] not in set(u.tolist()) | set(w.tolist())
     # no face of the band turned against the mesh
     n = np.cross(v2[f2[:, 1]] - v2[f2[:, 0]], v2[f2[:, 2]] - v2[f2[:, 0]])
     assert (n[:, 2] * np.sign(n[0, 2]) > 0).all()

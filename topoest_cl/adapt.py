@@ -858,6 +858,22 @@ def _candidate_moves(x: np.ndarray, nrm: np.ndarray, ids: np.ndarray, indptr: np
     return pq, nq
 
 
+def _border_neighbours(border_edges: np.ndarray, n: int) -> np.ndarray:
+    """Each node's two neighbours along the border ``(n, 2)`` (-1: fewer)."""
+    out = np.full((n, 2), -1, np.int64)
+    if border_edges.size == 0:
+        return out
+    a = np.r_[border_edges[:, 0], border_edges[:, 1]]
+    b = np.r_[border_edges[:, 1], border_edges[:, 0]]
+    order = np.argsort(a, kind="stable")
+    a, b = a[order], b[order]
+    first = np.r_[True, a[1:] != a[:-1]]
+    out[a[first], 0] = b[first]
+    second = np.r_[False, ~first[1:]]
+    out[a[second], 1] = b[second]
+    return out
+
+
 def _data_border_nodes(x: np.ndarray, movable: np.ndarray, surface, centre: np.ndarray, tol: float) -> np.ndarray:
     """``(V,) bool``: the ``movable`` border nodes that lie on the data's
     own border (within ``tol`` of :meth:`Surface.border_project`; the band
@@ -918,11 +934,12 @@ def _relax_slivers(x, f, onrm, ref, indptr, nbr, on_border, project, target: flo
     a triangle.  Faces ``stuck`` ``(T,) bool`` against the surface (the
     unfolding could not turn them) count as the worst slivers, so a move
     that turns them is taken.  Only the triangles around such nodes are evaluated.
-    ``slide``: border nodes ``(V,) bool`` that may move along the data's
-    border too, and the function that puts points back onto it (``(Q, 3)``
-    -> ``(Q, 3)``, NaN where none is near): the border band's nodes, whose
-    faces the springs leave thin where the band meets the old border
-    (bunny points, K = 800, seed 4: 17.8 degrees).
+    ``slide``: border nodes ``(V,) bool`` that may move along the border
+    too, and the function that puts their candidates back onto it
+    (positions ``(V, 3)``, node ids ``(m,)``, candidates ``(C, m, 3)`` ->
+    ``(C, m, 3)``, NaN where none): where the border band meets the old
+    border the springs leave thin faces (bunny points, K = 800, seed 4:
+    17.8 degrees; bun000, K = 400: 10.5).
     Returns positions, the number of nodes moved and of faces turned over."""
     x, onrm = x.copy(), onrm.copy()
     n = len(x)
@@ -968,7 +985,7 @@ def _relax_slivers(x, f, onrm, ref, indptr, nbr, on_border, project, target: flo
         if slide is not None and on_border[ids].any():
             # a border node's candidates go back onto the data's border
             sb = np.flatnonzero(on_border[ids])
-            qb = slide[1](pq[:, sb].reshape(-1, 3))
+            qb = slide[1](x, ids[sb], pq[:, sb]).reshape(-1, 3)
             lost[:, sb] = np.isnan(qb).any(axis=1).reshape(len(pq), -1)
             pb, nb_ = project(np.where(np.isnan(qb), 0.0, qb))
             nb_ *= np.where((nb_ * np.repeat(onrm[ids[sb]][None], len(pq), axis=0).reshape(-1, 3)).sum(axis=1) < 0, -1.0, 1.0)[:, None]
@@ -1238,16 +1255,6 @@ def adapt(
     on_border = line[:, 3] > 0.5
     # border nodes on the data's own border go back onto it at the end
     on_data_border = _data_border_nodes(x, on_border & ~fixed, surface, centre, 1e-6 * float(rest.mean()) if rest.size else 0.0)
-    if on_data_border.any():
-        # where the band ends (a border neighbour half a patch in) the border
-        # turns inward: its last node stays put, as a corner (sliding, one at
-        # a disk's K = 200 went 0.95 edges inward, and nodes slid past their
-        # neighbours)
-        both = np.bincount(border_edges[on_data_border[border_edges].all(axis=1)].reshape(-1), minlength=len(x)) == 2
-        end = on_data_border & ~both
-        fixed |= end
-        line[end, :3] = 0.0
-        on_data_border &= ~end
     indptr, nbr, slot_edge = csr_adjacency(len(x), e, np.arange(len(e), dtype=np.float64))
     slot_edge = slot_edge.astype(np.int64)
     rest_slot = rest[slot_edge]
@@ -1431,7 +1438,33 @@ def adapt(
         x, nrm, _ = _snap_to_border(x, nrm, f, ref, on_data_border, surface, centre, project_once)
     if iterations and sliver_deg > 0:
         t0 = time.perf_counter()
-        slide = (on_data_border, lambda q: surface.border_project(q + centre) - centre) if on_data_border.any() else None
+        slide = None
+        if on_border.any():
+            bn = _border_neighbours(border_edges, len(x))
+
+            def onto_border(xc: np.ndarray, ids: np.ndarray, q: np.ndarray) -> np.ndarray:
+                # the band's nodes onto the data's border line, the others
+                # onto the chord of their two border neighbours (the springs' rule)
+                out = q.copy()
+                db = on_data_border[ids]
+                if db.any():
+                    out[:, db] = (surface.border_project(q[:, db].reshape(-1, 3) + centre) - centre).reshape(q[:, db].shape)
+                ch = ~db
+                if ch.any():
+                    a, b = bn[ids[ch], 0], bn[ids[ch], 1]
+                    d = xc[b] - xc[a]
+                    d /= np.maximum(np.linalg.norm(d, axis=1, keepdims=True), 1e-300)
+                    rel = q[:, ch] - xc[ids[ch]][None]
+                    out[:, ch] = xc[ids[ch]][None] + np.einsum("cmj,mj->cm", rel, d)[..., None] * d[None]
+                # never past half-way to a border neighbour (the order along
+                # the border stays)
+                for side in (0, 1):
+                    to = xc[bn[ids, side]] - xc[ids]
+                    past = np.einsum("cmj,mj->cm", out - xc[ids][None], to) > 0.5 * np.einsum("mj,mj->m", to, to)[None]
+                    out[past] = np.nan
+                return out
+
+            slide = (on_border & ~fixed & (bn[:, 1] >= 0), onto_border)
         x, slivers, turned = _relax_slivers(x, f, nrm, ref, indptr, nbr, on_border, project_once, sliver_deg, stuck, slide=slide)
         unfolded += turned
         timings["slivers"] = time.perf_counter() - t0

@@ -104,6 +104,10 @@ def _smallest_angles(v: np.ndarray, f: np.ndarray) -> np.ndarray:
 BAND_MIN_ANGLE = 10.0
 #: ... and the least cosine between it and a face beside it (60 degrees).
 BAND_MIN_COS = 0.5
+#: Smallest angle of the face that closes a lone old border vertex's notch
+#: (:func:`border_band`; at 10 degrees the bunny points, K = 800, ended at
+#: 19.3 degrees, under the adaptation's 20).
+LONE_MIN_ANGLE = 25.0
 
 
 def border_band(
@@ -122,7 +126,8 @@ def border_band(
     (v, u, E_v) and (u, E_u, E_v); where only v has one the ramp (v, u,
     E_v), where only u has one (v, u, E_u).  The new border runs along the
     E (each in two or three faces, as a border vertex of a regular mesh)
-    and back to the old border where they stop.  A band vertex whose faces
+    and back to the old border where they stop; an old vertex alone
+    between two E gets the face (v, E_before, E_after).  A band vertex whose faces
     would have an angle under ``min_angle`` or stand more than 60 degrees
     from a face beside it (:data:`BAND_MIN_COS`) is given up, and its neighbours' faces found again.  The
     genus and the loops stay.  Returns the vertices ``(V + e, 3)``, the
@@ -191,6 +196,23 @@ def border_band(
         return v, f, e_of
     keep1, keep2 = quad | up | down, quad
     added = np.concatenate([t1[keep1], t2[keep2]])
+    # an old border vertex alone between two band vertices (its own given
+    # up) closes its notch: (v, E_before, E_after), the border runs on
+    # along the band (open, its two ramps' ends passed each other on a disk)
+    nxt = np.full(nv, -1, np.int64)
+    prv = np.full(nv, -1, np.int64)
+    nxt[u], prv[w] = w, u
+    lone = np.flatnonzero(~has[:nv] & (nxt >= 0) & (prv >= 0))
+    lone = lone[has[prv[lone]] & has[nxt[lone]]]
+    if lone.size:
+        tn = np.stack([lone, nv + prv[lone], nv + nxt[lone]], 1)
+        ramp_dn = np.stack([lone, prv[lone], nv + prv[lone]], 1)
+        ramp_up = np.stack([nxt[lone], lone, nv + nxt[lone]], 1)
+        nt = _unit_normals(vv, tn)
+        ok = _smallest_angles(vv, tn) > LONE_MIN_ANGLE
+        for r in (ramp_dn, ramp_up):
+            ok &= np.einsum("ij,ij->i", nt, _unit_normals(vv, r)) > BAND_MIN_COS
+        added = np.concatenate([added, tn[ok]])
     if added.size == 0:
         return v, f, e_of
     used = np.zeros(vv.shape[0], bool)
