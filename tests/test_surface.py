@@ -49,6 +49,22 @@ def test_mesh_border_project_is_the_closest_point_on_the_border_edges():
     assert np.isnan(closed.border_project(q)).all()
 
 
+def test_point_border_answers_are_kept(monkeypatch):
+    """The border test runs once per point: the meshing rounds, the dual's
+    hole rules and the band ask again (bun000, K = 400: 0.98 -> 0.70 s)."""
+    p = shapes.disk(4000, seed=5)
+    s = PointSurface(p, point_normals(p))
+    idx = np.arange(0, 4000, 3)
+    expect = s.border_test(idx)
+    asked = []
+    real = s.border_test
+    monkeypatch.setattr(s, "border_test", lambda i, *a: asked.append(len(i)) or real(i, *a))
+    np.testing.assert_array_equal(s.border(idx), expect)
+    np.testing.assert_array_equal(s.border(idx[::-1]), expect[::-1])
+    np.testing.assert_array_equal(s.border(np.arange(4000))[idx], expect)
+    assert asked == [idx.size, 4000 - idx.size]
+
+
 def test_closed_surfaces_have_almost_no_point_border():
     for p in (shapes.sphere(8000, seed=1), shapes.torus(12000, seed=2)):
         s = PointSurface(p, point_normals(p))

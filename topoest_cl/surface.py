@@ -328,6 +328,20 @@ class PointSurface(Surface):
         return PointSurface(self.points[keep], self.normals[keep], tangent_cut=self.tangent_cut, device=self.device)
 
     def border(self, idx: np.ndarray, k: int = 32, gap_deg: float = 120.0) -> np.ndarray:
+        """:meth:`border_test`, its answers kept per point (the meshing
+        rounds, the dual's hole rules and the border band ask again)."""
+        idx = np.asarray(idx, np.int64)
+        if (k, gap_deg) != (32, 120.0):
+            return self.border_test(idx, k, gap_deg)
+        known = getattr(self, "_border_known", None)
+        if known is None:
+            known = self._border_known = np.full(self.points.shape[0], -1, np.int8)
+        ask = np.unique(idx[known[idx] < 0])
+        if ask.size:
+            known[ask] = self.border_test(ask)
+        return known[idx] == 1
+
+    def border_test(self, idx: np.ndarray, k: int = 32, gap_deg: float = 120.0) -> np.ndarray:
         """``(m,) bool``: points ``idx (m,)`` whose ``k`` nearest neighbours,
         seen in the point's tangent plane, leave an angular gap wider than
         ``gap_deg`` (the usual border test for point clouds: inside the data
@@ -352,8 +366,7 @@ class PointSurface(Surface):
     def border_project(self, queries: np.ndarray, k: int = 48) -> np.ndarray:
         """Onto the line through the two border points (:meth:`border`) of
         each query's ``k`` nearest input points that lie nearest it ``(Q, 3)``;
-        NaN where fewer than two are border points.  The border test's
-        answers are kept for the next call."""
+        NaN where fewer than two are border points."""
         q = np.asarray(queries, np.float64)
         out = np.full(q.shape, np.nan)
         kk = min(k, self.points.shape[0])
@@ -361,13 +374,7 @@ class PointSurface(Surface):
             return out
         _, nb = self.tree.query(q, kk, workers=_workers(len(q), kk))
         nb = nb.reshape(len(q), -1)
-        known = getattr(self, "_border_known", None)
-        if known is None:
-            known = self._border_known = np.full(self.points.shape[0], -1, np.int8)
-        ask = np.unique(nb[known[nb] < 0])
-        if ask.size:
-            known[ask] = self.border(ask)
-        on = known[nb] == 1
+        on = self.border(nb.reshape(-1)).reshape(nb.shape)
         # the rows come nearest first: the first two border points of each
         first = np.argmax(on, axis=1)
         on2 = on.copy()
