@@ -127,11 +127,13 @@ def border_band(
     E_v), where only u has one (v, u, E_u).  The new border runs along the
     E (each in two or three faces, as a border vertex of a regular mesh)
     and back to the old border where they stop; an old vertex alone
-    between two E gets the face (v, E_before, E_after).  A band vertex whose faces
-    would have an angle under ``min_angle`` or stand more than 60 degrees
-    from a face beside it (:data:`BAND_MIN_COS`) is given up, and its neighbours' faces found again.  The
-    genus and the loops stay.  Returns the vertices ``(V + e, 3)``, the
-    faces ``(T + t, 3)`` and each old vertex's E ``(V,)`` (-1: none)."""
+    between two E gets the face (v, E_before, E_after).  A band vertex
+    whose faces would have an angle under ``min_angle`` or stand more than
+    60 degrees from a face beside them (:data:`BAND_MIN_COS`) is given up,
+    and its neighbours' faces found again (at most ``rounds`` times); so is
+    one on a face of a fold of the fan mesh.  The genus and the loops
+    stay.  Returns the vertices ``(V + e, 3)``, the faces ``(T + t, 3)``
+    and each old vertex's E ``(V,)`` (-1: none)."""
     v = np.asarray(vertices, np.float64)
     f = np.asarray(faces, np.int64)
     nv = v.shape[0]
