@@ -875,7 +875,8 @@ def _border_band(surface: Surface, labels: np.ndarray, verts: np.ndarray, fan: n
     of the diagonal from the mesh).  ``patch_of (K',)``: the patch of each
     centroid vertex.  Returns the vertices, the faces and each old vertex's
     band vertex ``(V,)`` (-1: none)."""
-    u, w, _ = border_half_edges(fan)
+    he = border_half_edges(fan)
+    u, w, _ = he
     if u.size == 0:
         return verts, fan, np.full(verts.shape[0], -1, np.int64)
     nk = patch_of.size
@@ -884,8 +885,8 @@ def _border_band(surface: Surface, labels: np.ndarray, verts: np.ndarray, fan: n
     on[patch_of[ends[ends < nk]]] = True
     idx = np.flatnonzero((labels >= 0) & on[np.maximum(labels, 0)])
     idx = idx[surface.border(idx)]
-    e = border_points(verts, fan, nk, patch_of, surface.points[idx], labels[idx])
-    verts, fan, e_of = border_band(verts, fan, e)
+    e = border_points(verts, fan, nk, patch_of, surface.points[idx], labels[idx], half_edges=he)
+    verts, fan, e_of = border_band(verts, fan, e, half_edges=he)
     return verts, fan, e_of
 
 

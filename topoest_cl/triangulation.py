@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from .report import triangle_angles
 from .topology import face_adjacency
 
 
@@ -80,22 +81,14 @@ def border_half_edges(faces: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.nda
     return frm[he], to[he], he // 3
 
 
+def _smallest_angle(v: np.ndarray, f: np.ndarray) -> np.ndarray:
+    """Smallest corner angle of each face ``(F,)``, degrees."""
+    return triangle_angles(v, f).min(axis=1)
+
+
 def _unit_normals(v: np.ndarray, f: np.ndarray) -> np.ndarray:
     n = np.cross(v[f[:, 1]] - v[f[:, 0]], v[f[:, 2]] - v[f[:, 0]])
     return n / np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-300)
-
-
-def _smallest_angles(v: np.ndarray, f: np.ndarray) -> np.ndarray:
-    """Smallest corner angle of each face ``(F,)`` in degrees (0 where degenerate)."""
-    p = v[f]
-    out = np.full(f.shape[0], 180.0)
-    for i in range(3):
-        a = p[:, (i + 1) % 3] - p[:, i]
-        b = p[:, (i + 2) % 3] - p[:, i]
-        den = np.linalg.norm(a, axis=1) * np.linalg.norm(b, axis=1)
-        cos = np.where(den > 0, np.einsum("ij,ij->i", a, b) / np.maximum(den, 1e-300), 1.0)
-        out = np.minimum(out, np.degrees(np.arccos(np.clip(cos, -1.0, 1.0))))
-    return out
 
 
 #: Smallest angle of a border band face (:func:`border_band`), degrees
@@ -116,6 +109,7 @@ def border_band(
     border_points: np.ndarray,
     min_angle: float = BAND_MIN_ANGLE,
     rounds: int = 8,
+    half_edges: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """The band between a mesh's border and the data's: the fan mesh stops
     at its border patches' centroids and junctions, half a patch short of
@@ -132,13 +126,14 @@ def border_band(
     60 degrees from a face beside them (:data:`BAND_MIN_COS`) is given up,
     and its neighbours' faces found again (at most ``rounds`` times); so is
     one on a face of a fold of the fan mesh.  The genus and the loops
-    stay.  Returns the vertices ``(V + e, 3)``, the faces ``(T + t, 3)``
-    and each old vertex's E ``(V,)`` (-1: none)."""
+    stay.  ``half_edges``: :func:`border_half_edges` of ``faces``, where
+    already found.  Returns the vertices ``(V + e, 3)``, the faces ``(T +
+    t, 3)`` and each old vertex's E ``(V,)`` (-1: none)."""
     v = np.asarray(vertices, np.float64)
     f = np.asarray(faces, np.int64)
     nv = v.shape[0]
     e_of = np.full(nv, -1, np.int64)
-    u, w, face = border_half_edges(f)
+    u, w, face = border_half_edges(f) if half_edges is None else half_edges
     has = ~np.isnan(border_points).any(axis=1)
     if u.size == 0 or not has.any():
         return v, f, e_of
@@ -162,8 +157,8 @@ def border_band(
         # per half-edge its faces (v, u, E) and, for a quad, (u, E_u, E_v)
         t1 = np.stack([w, u, nv + np.where(hw, w, u)], 1)
         t2 = np.stack([u, nv + u, nv + w], 1)
-        bad1 = (quad | up | down) & (_smallest_angles(vv, t1) <= min_angle)
-        bad2 = quad & (_smallest_angles(vv, t2) <= min_angle)
+        bad1 = (quad | up | down) & (_smallest_angle(vv, t1) <= min_angle)
+        bad2 = quad & (_smallest_angle(vv, t2) <= min_angle)
         # no band face more than 60 degrees from a face beside it (band or old)
         on1, on2 = np.flatnonzero(quad | up | down), np.flatnonzero(quad)
         both = np.concatenate([old_faces, t1[on1], t2[on2]])
@@ -211,7 +206,7 @@ def border_band(
         ramp_dn = np.stack([lone, prv[lone], nv + prv[lone]], 1)
         ramp_up = np.stack([nxt[lone], lone, nv + nxt[lone]], 1)
         nt = _unit_normals(vv, tn)
-        ok = _smallest_angles(vv, tn) > LONE_MIN_ANGLE
+        ok = _smallest_angle(vv, tn) > LONE_MIN_ANGLE
         for r in (ramp_dn, ramp_up):
             ok &= np.einsum("ij,ij->i", nt, _unit_normals(vv, r)) > BAND_MIN_COS
         added = np.concatenate([added, tn[ok]])
@@ -239,6 +234,7 @@ def border_points(
     data_labels: np.ndarray,
     reach: float = BAND_REACH,
     candidates: int = 16,
+    half_edges: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None,
 ) -> np.ndarray:
     """The band vertices of :func:`border_band` for a fan mesh ``faces``
     (vertices below ``n_centroids`` are patch centroids, of patches
@@ -249,13 +245,13 @@ def border_points(
     patches (``data_labels (m,)``), so that the band's quads keep the
     border's spacing.  NaN where none lies within ``reach`` border edges out;
     each data point serves one vertex (the one it is nearest to), so that no
-    two coincide.  ``(V, 3)``."""
+    two coincide (``half_edges`` as for :func:`border_band`).  ``(V, 3)``."""
     from scipy.spatial import cKDTree
 
     v = np.asarray(vertices, np.float64)
     f = np.asarray(faces, np.int64)
     out = np.full(v.shape, np.nan)
-    u, w, face = border_half_edges(f)
+    u, w, face = border_half_edges(f) if half_edges is None else half_edges
     if u.size == 0 or data_border.shape[0] == 0:
         return out
     # out of the mesh across each border edge: away from its face's third vertex
