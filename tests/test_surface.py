@@ -35,6 +35,8 @@ def test_border_project_onto_a_disks_rim():
     spacing = float(np.median(s.spacing))
     assert np.abs(np.linalg.norm(b[:, :2], axis=1) - 1.0).max() < 2.0 * spacing
     assert np.isnan(s.border_project(np.zeros((1, 3)))).all()
+    _, d = s.border_line(q)  # along the rim: across the radius
+    assert np.abs(np.einsum("ij,ij->i", d[:, :2], q[:, :2] / 0.99)).max() < 0.5
 
 
 def test_mesh_border_project_is_the_closest_point_on_the_border_edges():
@@ -45,6 +47,8 @@ def test_mesh_border_project_is_the_closest_point_on_the_border_edges():
     s = MeshSurface(v, f, np.tile([0.0, 0.0, 1.0], (25, 1)))
     q = np.array([[2.3, -0.4, 0.1], [0.2, 1.7, 0.0], [4.6, 3.2, -0.2]])
     np.testing.assert_allclose(s.border_project(q), [[2.3, 0.0, 0.0], [0.0, 1.7, 0.0], [4.0, 3.2, 0.0]], atol=1e-12)
+    _, d = s.border_line(q)  # the border edge's direction there
+    np.testing.assert_allclose(np.abs(d), [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 1.0, 0.0]], atol=1e-12)
     closed = MeshSurface(*io.read_mesh(data_file("rocker-arm.obj")), np.zeros((1, 3)))
     assert np.isnan(closed.border_project(q)).all()
 

@@ -939,7 +939,7 @@ def _relax_slivers(x, f, onrm, ref, indptr, nbr, on_border, project, target: flo
     (positions ``(V, 3)``, node ids ``(m,)``, candidates ``(C, m, 3)`` ->
     ``(C, m, 3)``, NaN where none): where the border band meets the old
     border the springs leave thin faces (bunny points, K = 800, seed 4:
-    17.8 degrees; bun000, K = 400: 10.5).
+    17.8 degrees without).
     Returns positions, the number of nodes moved and of faces turned over."""
     x, onrm = x.copy(), onrm.copy()
     n = len(x)
@@ -1439,32 +1439,27 @@ def adapt(
     if iterations and sliver_deg > 0:
         t0 = time.perf_counter()
         slide = None
-        if on_border.any():
+        if on_data_border.any():
             bn = _border_neighbours(border_edges, len(x))
 
             def onto_border(xc: np.ndarray, ids: np.ndarray, q: np.ndarray) -> np.ndarray:
-                # the band's nodes onto the data's border line, the others
-                # onto the chord of their two border neighbours (the springs' rule)
-                out = q.copy()
-                db = on_data_border[ids]
-                if db.any():
-                    out[:, db] = (surface.border_project(q[:, db].reshape(-1, 3) + centre) - centre).reshape(q[:, db].shape)
-                ch = ~db
-                if ch.any():
-                    a, b = bn[ids[ch], 0], bn[ids[ch], 1]
-                    d = xc[b] - xc[a]
-                    d /= np.maximum(np.linalg.norm(d, axis=1, keepdims=True), 1e-300)
-                    rel = q[:, ch] - xc[ids[ch]][None]
-                    out[:, ch] = xc[ids[ch]][None] + np.einsum("cmj,mj->cm", rel, d)[..., None] * d[None]
+                # onto the data's border line, found once at the node (a
+                # search per candidate cost 30-50 ms at the bunny's K = 1,500),
                 # never past half-way to a border neighbour (the order along
                 # the border stays)
+                p0, d = surface.border_line(xc[ids] + centre)
+                rel = q - (p0 - centre)[None]
+                out = (p0 - centre)[None] + np.einsum("cmj,mj->cm", rel, d)[..., None] * d[None]
                 for side in (0, 1):
                     to = xc[bn[ids, side]] - xc[ids]
                     past = np.einsum("cmj,mj->cm", out - xc[ids][None], to) > 0.5 * np.einsum("mj,mj->m", to, to)[None]
                     out[past] = np.nan
                 return out
 
-            slide = (on_border & ~fixed & (bn[:, 1] >= 0), onto_border)
+            # (the band's nodes only: sliding the others along their
+            # neighbours' chord too cost the bunny points at K = 1,500 65 ms
+            # more and left a 14.1 degree face instead of 19.7)
+            slide = (on_data_border & (bn[:, 1] >= 0), onto_border)
         x, slivers, turned = _relax_slivers(x, f, nrm, ref, indptr, nbr, on_border, project_once, sliver_deg, stuck, slide=slide)
         unfolded += turned
         timings["slivers"] = time.perf_counter() - t0

@@ -363,15 +363,16 @@ class PointSurface(Surface):
         gaps = np.diff(np.concatenate([ang, ang[:, :1] + 2.0 * np.pi], axis=1), axis=1)
         return gaps.max(axis=1) > np.radians(gap_deg)
 
-    def border_project(self, queries: np.ndarray, k: int = 48) -> np.ndarray:
-        """Onto the line through the two border points (:meth:`border`) of
-        each query's ``k`` nearest input points that lie nearest it ``(Q, 3)``;
-        NaN where fewer than two are border points."""
+    def border_line(self, queries: np.ndarray, k: int = 48) -> tuple[np.ndarray, np.ndarray]:
+        """The data's border line by each query ``(Q, 3)``: a point on it and
+        its unit direction, through the two border points (:meth:`border`)
+        of the query's ``k`` nearest input points that lie nearest it; NaN
+        where fewer than two are border points."""
         q = np.asarray(queries, np.float64)
-        out = np.full(q.shape, np.nan)
+        p0, d = np.full(q.shape, np.nan), np.full(q.shape, np.nan)
         kk = min(k, self.points.shape[0])
         if q.shape[0] == 0 or kk < 2:
-            return out
+            return p0, d
         _, nb = self.tree.query(q, kk, workers=_workers(len(q), kk))
         nb = nb.reshape(len(q), -1)
         on = self.border(nb.reshape(-1)).reshape(nb.shape)
@@ -382,10 +383,15 @@ class PointSurface(Surface):
         second = np.argmax(on2, axis=1)
         ok = on.sum(axis=1) >= 2
         p1, p2 = self.points[nb[ok, first[ok]]], self.points[nb[ok, second[ok]]]
-        d = p2 - p1
-        t = np.einsum("ij,ij->i", q[ok] - p1, d) / np.maximum(np.einsum("ij,ij->i", d, d), 1e-300)
-        out[ok] = p1 + t[:, None] * d
-        return out
+        p0[ok] = p1
+        d[ok] = (p2 - p1) / np.maximum(np.linalg.norm(p2 - p1, axis=1, keepdims=True), 1e-300)
+        return p0, d
+
+    def border_project(self, queries: np.ndarray, k: int = 48) -> np.ndarray:
+        """Onto the line of :meth:`border_line` ``(Q, 3)``; NaN where none."""
+        q = np.asarray(queries, np.float64)
+        p0, d = self.border_line(q, k)
+        return p0 + np.einsum("ij,ij->i", q - p0, d)[:, None] * d
 
     def _fit(self, q: np.ndarray, allowed: np.ndarray | None, labels: np.ndarray | None, m: int) -> tuple[np.ndarray, ...]:
         """Weighted local quadric fits at ``q (Q, 3)``: centre, frame (e1, e2,
@@ -624,6 +630,21 @@ class MeshSurface(Surface):
         """``(m,) bool``: points ``idx (m,)`` on a border edge of the input mesh."""
         return self._on_border[np.asarray(idx, np.int64)]
 
+    def border_line(self, queries: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The line of the border edge closest to each query (at the border
+        vertex nearest it): a point on it and its unit direction ``(Q, 3)``
+        each; NaN where the mesh has no border."""
+        q = np.asarray(queries, np.float64)
+        c = self.border_project(q)
+        d = np.full(q.shape, np.nan)
+        ok = ~np.isnan(c).any(axis=1)
+        if ok.any():
+            _, bv, two, be = self._border_tree
+            e = self._closest_edge[ok]
+            a, b = self.points[be[e, 0]], self.points[be[e, 1]]
+            d[ok] = (b - a) / np.maximum(np.linalg.norm(b - a, axis=1, keepdims=True), 1e-300)
+        return c, d
+
     def border_project(self, queries: np.ndarray) -> np.ndarray:
         """Closest points ``(Q, 3)`` on the border edges at the border vertex
         nearest each query (NaN where the mesh has no border)."""
@@ -649,6 +670,7 @@ class MeshSurface(Surface):
         tree, bv, two, be = self._border_tree
         v = bv[tree.query(q)[1]]
         best = np.full(len(q), np.inf)
+        self._closest_edge = np.full(len(q), -1, np.int64)
         for col in (0, 1):
             ed = two[v, col]
             ok = ed >= 0
@@ -661,6 +683,7 @@ class MeshSurface(Surface):
             better = dist < best[rows]
             out[rows[better]] = c[better]
             best[rows[better]] = dist[better]
+            self._closest_edge[rows[better]] = ed[ok][better]
         return out
 
     def restrict(self, keep: np.ndarray) -> "MeshSurface":
