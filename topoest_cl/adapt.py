@@ -168,15 +168,11 @@ def border_lines(x: np.ndarray, border_edges: np.ndarray, corner_deg: float = 12
     out = np.zeros((n, 4))
     if border_edges.size == 0:
         return out
-    a = np.concatenate([border_edges[:, 0], border_edges[:, 1]])
-    b = np.concatenate([border_edges[:, 1], border_edges[:, 0]])
-    o = np.argsort(a, kind="stable")
-    a, b = a[o], b[o]
-    nodes, start, cnt = np.unique(a, return_index=True, return_counts=True)
-    out[nodes, 3] = 1.0
-    two = cnt == 2
-    nd, s0 = nodes[two], start[two]
-    p, q = b[s0], b[s0 + 1]
+    cnt = np.bincount(border_edges.reshape(-1), minlength=n)
+    out[cnt > 0, 3] = 1.0
+    nd = np.flatnonzero(cnt == 2)
+    bn = _border_neighbours(border_edges, n)
+    p, q = bn[nd, 0], bn[nd, 1]
     u, w = x[nd] - x[p], x[q] - x[nd]
     lu, lw = np.linalg.norm(u, axis=1), np.linalg.norm(w, axis=1)
     cos_turn = (u * w).sum(1) / np.maximum(lu * lw, 1e-300)

@@ -634,25 +634,29 @@ class MeshSurface(Surface):
         """The line of the border edge closest to each query (at the border
         vertex nearest it): a point on it and its unit direction ``(Q, 3)``
         each; NaN where the mesh has no border."""
-        q = np.asarray(queries, np.float64)
-        c = self.border_project(q)
-        d = np.full(q.shape, np.nan)
-        ok = ~np.isnan(c).any(axis=1)
+        c, edge = self._closest_on_border(queries)
+        d = np.full(c.shape, np.nan)
+        ok = edge >= 0
         if ok.any():
-            _, bv, two, be = self._border_tree
-            e = self._closest_edge[ok]
-            a, b = self.points[be[e, 0]], self.points[be[e, 1]]
+            be = self._border_tree[3]
+            a, b = self.points[be[edge[ok], 0]], self.points[be[edge[ok], 1]]
             d[ok] = (b - a) / np.maximum(np.linalg.norm(b - a, axis=1, keepdims=True), 1e-300)
         return c, d
 
     def border_project(self, queries: np.ndarray) -> np.ndarray:
         """Closest points ``(Q, 3)`` on the border edges at the border vertex
         nearest each query (NaN where the mesh has no border)."""
+        return self._closest_on_border(queries)[0]
+
+    def _closest_on_border(self, queries: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """:meth:`border_project`'s points ``(Q, 3)`` and the border edge
+        (a row of the border edges) each lies on ``(Q,)`` (-1: none)."""
         q = np.asarray(queries, np.float64)
         out = np.full(q.shape, np.nan)
+        edge = np.full(len(q), -1, np.int64)
         be = self.edges[self._edge_faces == 1]
         if q.shape[0] == 0 or be.size == 0:
-            return out
+            return out, edge
         if getattr(self, "_border_tree", None) is None:
             from scipy.spatial import cKDTree
 
@@ -670,7 +674,6 @@ class MeshSurface(Surface):
         tree, bv, two, be = self._border_tree
         v = bv[tree.query(q)[1]]
         best = np.full(len(q), np.inf)
-        self._closest_edge = np.full(len(q), -1, np.int64)
         for col in (0, 1):
             ed = two[v, col]
             ok = ed >= 0
@@ -683,8 +686,8 @@ class MeshSurface(Surface):
             better = dist < best[rows]
             out[rows[better]] = c[better]
             best[rows[better]] = dist[better]
-            self._closest_edge[rows[better]] = ed[ok][better]
-        return out
+            edge[rows[better]] = ed[ok][better]
+        return out, edge
 
     def restrict(self, keep: np.ndarray) -> "MeshSurface":
         remap = np.full(self.points.shape[0], -1, np.int64)
