@@ -625,11 +625,17 @@ def test_steep_faces_are_laid_down(name, k, seed, monkeypatch):
     test passed it: edge-on across a rim or turned over where the nodes'
     normals, carried along the mesh, had turned with it.  The last pass
     (``adapt._flatten_steep``), judged by the data's oriented normals,
-    moves a node of each; without it the face stays."""
+    moves a node of each; without it the face stays.  (The fold rounds'
+    reseeding, :func:`~topoest_cl.partition.reseed`, is held off: at the
+    fandisk's 10 points a patch it meshes the region anew, and the pass is
+    what is tested here.)"""
+    import sys
+
     from topoest_cl import adapt as adapt_mod
     from topoest_cl.normals import mesh_normals
     from topoest_cl.surface import MeshSurface
 
+    monkeypatch.setattr(sys.modules["topoest_cl.partition"], "reseed", lambda points, part, patches, **kw: part)
     v, f = io.read_mesh(data_file(name))
     truth = MeshSurface(v, f, mesh_normals(v, f))
     r = estimate(v, k, seed=seed)
@@ -679,6 +685,45 @@ def test_steepness_counts_three_probes_of_four():
     assert ((full < 0.1) == (part < 0.1)).all() and (full < 0.1).sum() > 10
     np.testing.assert_allclose(part[full < 0.1], full[full < 0.1])
     assert sum(looked) < len(r.faces)
+
+
+def test_steep_pass_turns_no_face_against_the_data():
+    """Fandisk mesh, K = 91, seed 24271 (found exploring): the springs left
+    no face against the data, but the steep pass laid a steep face at a
+    crease over, the only one left.  A move may not turn a face against the
+    data now (:func:`~topoest_cl.adapt._against_corners`, the final test's
+    rule, by the data's normals at its corners)."""
+    r = estimate(io.read_mesh(data_file("fandisk.obj")), 91, seed=24271)
+    assert r.stats["adapt_steep_nodes"] >= 1
+    assert r.stats["faces_against"] == 0
+    from test_estimate import assert_cts
+
+    assert_cts(r, genus=0, loops=0)
+
+
+def test_against_rule_on_corners():
+    """A face is against the data where its normal is against the data's at
+    all three corners, or at two with their sum where the corners' normals
+    stand at most 120 degrees apart (at a crease one corner reads across)."""
+    from topoest_cl.adapt import _against_corners
+
+    fn = np.array([0.0, 0.0, 1.0])
+    up, down = [0.0, 0.0, 1.0], [0.0, 0.0, -1.0]
+    tilt = [0.0, np.sin(np.radians(60)), -np.cos(np.radians(60))]  # 60 degrees from down
+    across = [0.0, 0.0, 1.0]
+    cases = [
+        ([up, up, up], False),
+        ([down, down, down], True),
+        ([down, down, up], False),  # two against, but the corners stand 180 apart
+        ([down, tilt, [0.0, 0.6, -0.8]], True),
+        ([[0.995, 0.0, -0.1], [0.0, 0.995, -0.1], [-0.31, -0.31, 0.9]], False),  # two below, their sum not
+        ([down, tilt, across], False),
+    ]
+    nf = np.array([c for c, _ in cases])
+    got = _against_corners(nf, np.broadcast_to(fn, (len(cases), 3)))
+    assert got.tolist() == [w for _, w in cases]
+    # the batch shape of the steep pass: (candidates, faces, 3, 3)
+    assert _against_corners(nf[None].repeat(2, 0), np.broadcast_to(fn, (2, len(cases), 3))).shape == (2, len(cases))
 
 
 def test_steep_pass_leaves_a_smooth_surface_alone(fan_mesh):

@@ -703,19 +703,62 @@ def test_refine_splits_exactly_the_named_patches(bunny_points):
     assert refine(bunny_points, p, np.array([], np.int64)) is p
 
 
-def test_no_round_is_run_again_where_nothing_can_be_split(monkeypatch):
+def test_reseed_lays_the_named_patches_out_anew(bunny_points):
+    from topoest_cl.partition import partition, reseed
+
+    p = partition(bunny_points, 100, seed=0)
+    named = np.array([3, 17, 42])
+    q = reseed(bunny_points, p, named, seed=5)
+    assert q.k == p.k and q is not p
+    assert np.bincount(q.labels, minlength=q.k).min() > 0
+    # every label is the nearest centroid, and the named patches moved
+    d = ((bunny_points[:, None, :] - q.centroids[None]) ** 2).sum(-1)
+    assert (d[np.arange(len(d)), q.labels] <= d.min(1) * (1 + 1e-4) + 1e-12).all()
+    assert (q.labels != p.labels).any()
+    assert np.linalg.norm(q.centroids[named] - p.centroids[named], axis=1).max() > 0
+    # deterministic by seed, another seed another layout
+    assert np.array_equal(reseed(bunny_points, p, named, seed=5).labels, q.labels)
+    assert not np.array_equal(reseed(bunny_points, p, named, seed=6).labels, q.labels)
+    assert reseed(bunny_points, p, np.array([], np.int64)) is p
+
+
+def test_patches_too_small_to_split_are_laid_out_anew(monkeypatch):
     """bun000 at K = 2521 (16 points per patch; seed 77671, found exploring):
     33 faces against the data, round patches too small to split in two
-    (:func:`refine` hands back the partition as it was).  The fold rounds ran
-    that same meshing and adaptation 5 more times (2.3 s for nothing); now
-    none, and the result is the same."""
+    (:func:`refine` hands back the partition as it was).  The fold round
+    lays them out anew (:func:`~topoest_cl.partition.reseed`) instead: one
+    round at the same K, none left against."""
+    import sys
+
+    import topoest_cl.pipeline as P
+
+    part_mod = sys.modules["topoest_cl.partition"]
+    calls, reseeds = [], []
+    real, real_reseed = P._mesh, part_mod.reseed
+    monkeypatch.setattr(P, "_mesh", lambda *a, **kw: calls.append(a[1].k) or real(*a, **kw))
+    monkeypatch.setattr(part_mod, "reseed", lambda *a, **kw: reseeds.append(len(a[2])) or real_reseed(*a, **kw))
+    pts = io.read_points(data_file("bun000.ply"))
+    r = estimate(pts, 2521, seed=77671)
+    assert calls == [2521, 2521] and len(reseeds) == 1 and r.stats["fold_rounds"] == 1
+    assert r.stats["faces_against"] == 0
+    t = assert_cts(r, genus=0, components=None)
+    assert t.boundary_loops >= 1
+
+
+def test_no_round_is_run_again_where_nothing_changes(monkeypatch):
+    """Where not even :func:`~topoest_cl.partition.reseed` changes a label,
+    the fold rounds stop: before, that same meshing and adaptation ran 5
+    more times (bun000, K = 2521: 2.3 s for nothing)."""
+    import sys
+
     import topoest_cl.pipeline as P
 
     calls = []
     real = P._mesh
     monkeypatch.setattr(P, "_mesh", lambda *a, **kw: calls.append(a[1].k) or real(*a, **kw))
+    monkeypatch.setattr(sys.modules["topoest_cl.partition"], "reseed", lambda points, part, patches, **kw: part)
     pts = io.read_points(data_file("bun000.ply"))
     r = estimate(pts, 2521, seed=77671)
-    assert calls == [2521] and r.stats["fold_rounds"] == 0
+    assert calls == [2521] and r.stats["fold_rounds"] == 0 and r.stats["faces_against"] > 0
     t = assert_cts(r, genus=0, components=None)
     assert t.boundary_loops >= 1

@@ -1110,6 +1110,16 @@ def _angle_counts(tri: np.ndarray, lo: float = 45.0, hi: float = 75.0) -> tuple[
     return np.minimum(np.minimum(a, b), c), good
 
 
+def _against_corners(nf: np.ndarray, fn: np.ndarray) -> np.ndarray:
+    """Faces turned over against the data: normals ``fn (..., 3)`` against
+    the data's normal at each corner (``nf (..., 3, 3)``), or at two and
+    their mean where no two of them stand over 120 degrees apart."""
+    dots = np.einsum("...kj,...j->...k", nf, fn)
+    apart = np.minimum.reduce([np.einsum("...j,...j->...", nf[..., a, :], nf[..., b, :]) for a, b in ((0, 1), (1, 2), (0, 2))])
+    below = dots <= 0
+    return below.all(axis=-1) | ((below.sum(axis=-1) >= 2) & (dots.sum(axis=-1) <= 0) & (apart > -0.5))
+
+
 def _flatten_steep(x, f, nrm, ref, indptr, nbr, on_border, project, normal_at, node_normals, steep_cos: float, min_angle: float,
                    exact_normals: bool = False, rounds: int = 10):
     """Nodes of faces standing steeply on the data (:func:`_steepness`
@@ -1136,6 +1146,7 @@ def _flatten_steep(x, f, nrm, ref, indptr, nbr, on_border, project, normal_at, n
     # everything below is local to the few nodes of such faces
     start_n = _face_normals(x, f)
     deg = np.diff(indptr)
+    against_now = _against_corners(np.take(node_normals, f, axis=0), start_n)
     for _ in range(rounds):
         move = np.zeros(n, bool)
         move[f[steep < steep_cos].reshape(-1)] = True
@@ -1174,6 +1185,11 @@ def _flatten_steep(x, f, nrm, ref, indptr, nbr, on_border, project, normal_at, n
         st = _steepness(tri, corner_n, dc.reshape(tri.shape[:2] + (3,)))
         fn = np.cross(tri[..., 1, :] - tri[..., 0, :], tri[..., 2, :] - tri[..., 0, :])
         turned = ((np.minimum((fn * ref[pf][None]).sum(axis=2), (fn * start_n[pf][None]).sum(axis=2)) <= 0)) & ~flagged0[pf][None]
+        # nor may a move turn a face against the data that was not (the
+        # fandisk mesh at K = 91, seed 24271: a steep face at a crease, laid
+        # over by its corner's move, the only one left against)
+        # (where the data's normal is known at every corner)
+        turned |= _against_corners(corner_n, fn) & ~against_now[pf][None] & (np.abs(corner_n).sum(axis=-1) > 0).all(axis=-1)
         sm, good = _angle_counts(tri)
         n_bad = np.add.reduceat((st < steep_cos).astype(np.int64), start, axis=1)  # (C, N)
         ok = (n_bad < n_bad0[None]) & (np.minimum.reduceat(sm, start, axis=1) >= np.minimum(a0, min_angle)[None])
@@ -1196,6 +1212,7 @@ def _flatten_steep(x, f, nrm, ref, indptr, nbr, on_border, project, normal_at, n
         loc = np.unique(pf[keep[owner]])
         tl = np.take(x, f[loc], axis=0)
         steep[loc] = _steepness(tl, np.take(node_normals, f[loc], axis=0), normal_at(tl.mean(axis=1)))
+        against_now[loc] = _against_corners(np.take(node_normals, f[loc], axis=0), _unit_normals(tl))
         moved[sel] = True
     turned = int((flagged0 & ((_face_normals(x, f) * ref).sum(axis=1) <= 0)).sum()) if moved.any() else 0
     return x, nrm, moved, turned
@@ -1473,11 +1490,7 @@ def adapt(
             if vn is None:
                 vn = _ring_normals(_face_normals(x, f), f, indptr, nbr)
             nrm = nrm * _data_side(surface, surface.nearest(x + centre) if near is None else near, nrm, vn, np.ones((len(x), 1)))
-        fn = _face_normals(x, f)
-        nf = np.take(nrm, f, axis=0)
-        dots = np.einsum("ijk,ik->ij", nf, fn)
-        apart = np.minimum.reduce([np.einsum("ij,ij->i", nf[:, a], nf[:, b]) for a, b in ((0, 1), (1, 2), (0, 2))])
-        return (dots <= 0).all(axis=1) | (((dots <= 0).sum(axis=1) >= 2) & (dots.sum(axis=1) <= 0) & (apart > -0.5))
+        return _against_corners(np.take(nrm, f, axis=0), _face_normals(x, f))
 
     steep_moved = 0
     near = vn = None

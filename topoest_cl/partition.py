@@ -542,6 +542,54 @@ def refine(
     if not chosen.any():
         return part
     labels, c, made = _split(cl, labels, c, counts, np.where(chosen, sse, 0.0), int(chosen.sum()), rng)
+    return _relloyd(pts, part, cl, assigner, labels, c, centre, scale, max_iter, tol, t_start, dev)
+
+
+def reseed(
+    points: np.ndarray,
+    part: Partition,
+    patches: np.ndarray,
+    *,
+    seed: int = 0,
+    device: "_device.Device | str | None" = None,
+    max_iter: int = 10,
+    tol: float = 1e-4,
+) -> Partition:
+    """``part`` with the centroid of each of ``patches`` moved onto one of its
+    own points (drawn by ``seed``), then global Lloyd passes to convergence:
+    the same number of patches, laid out anew round them.  The local
+    re-clustering where patches are too small for :func:`refine` to split
+    (under 2 x :data:`MIN_POINTS_PER_PATCH` points) and the mesh left a
+    face turned over there (bun000 at K = 2,172: 18 points a patch, one
+    face against the data, none after one round).  Returns ``part`` itself
+    where the labels come out the same."""
+    t_start = time.perf_counter()
+    pts = as_points(points)
+    dev = _device.get_device(device)
+    rng = np.random.default_rng(seed + 104729 * (part.k + 1))
+    centre, scale = _frame(pts)
+    x32 = ((pts - centre) / scale).astype(np.float32)
+    cl = _Cloud(x32.astype(np.float64))
+    assigner = Assigner(x32, dev)
+    labels = part.labels.astype(np.int64)
+    c, counts, _ = _centroids(cl, labels, part.k)
+    which = np.unique(np.asarray(patches, np.int64))
+    which = which[counts[which] > 0]
+    if which.size == 0:
+        return part
+    # one random member of each patch: grouped by patch, a uniform pick per group
+    order = np.argsort(labels, kind="stable")
+    start = np.r_[0, np.cumsum(counts.astype(np.int64))[:-1]]
+    pick = order[start[which] + (rng.random(which.size) * counts[which]).astype(np.int64)]
+    c[which] = cl.x[pick]
+    out = _relloyd(pts, part, cl, assigner, labels, c, centre, scale, max_iter, tol, t_start, dev)
+    return part if out is part or np.array_equal(out.labels, part.labels) else out
+
+
+def _relloyd(pts, part, cl, assigner, labels, c, centre, scale, max_iter: int, tol: float, t_start: float, dev) -> Partition:
+    """Global Lloyd passes from centroids ``c`` (in the ``[-1, 1]`` frame) to
+    convergence, as a new :class:`Partition` after ``part`` (``part`` itself
+    where a patch could not be kept non-empty)."""
     k = c.shape[0]
     history: list[float] = []
     for _ in range(max_iter + 1):

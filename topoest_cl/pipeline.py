@@ -324,7 +324,7 @@ def _mesh_refined(prep: _Prepared, part, k: int, **kw) -> TopologyResult:
     :data:`FOLD_GAIN` of the first one's, else the first.  ``stats["faces_against"]``
     counts those left, ``stats["fold_rounds"]`` the rounds run."""
     from .adapt import adapt
-    from .partition import refine
+    from .partition import refine, reseed
 
     kw0 = {"device": kw["device"], "seed": kw["seed"]}
     t_all = time.perf_counter()
@@ -384,9 +384,16 @@ def _mesh_refined(prep: _Prepared, part, k: int, **kw) -> TopologyResult:
         try:
             finer = refine(prep.surface.points, part, fold_patches, seed=kw["seed"], device=kw["device"])
             if finer is part:
-                # none of the patches could be split (under twice the
-                # minimum points each): every further round would be this
-                # one again (bun000, K = 2521, seed 77671: 5 rounds, 2.3 s)
+                # none of the patches can be split (under twice the minimum
+                # points each): they are laid out anew instead, from another
+                # draw each round (bun000 at K = 2,172, seed 58957, and 2,887,
+                # 5584: one face against, none after one round; K = 2,675,
+                # seed 41701: 1,402, none after three; fandisk points at K =
+                # 571, seed 85913: 7, none after one)
+                finer = reseed(prep.surface.points, part, fold_patches, seed=kw["seed"] + attempt, device=kw["device"])
+            if finer is part:
+                # not even that changed a label: every further round would be
+                # this one again (bun000, K = 2521, seed 77671: 5 rounds, 2.3 s)
                 break
             part = finer
             res, coarse, part, labels, more = _topology_rounds(prep, part, k, first=False, **kw0)
