@@ -313,6 +313,23 @@ def test_refinement_keeps_the_input_meshs_genus():
     assert r.stats["patches_refined"] > 0
 
 
+def test_no_region_is_left_out_where_a_round_of_the_right_shape_has_it():
+    """Bunny mesh, K = 101: the refinement round of the bunny's genus kept
+    12 patches round the ears without a junction (their regions missing:
+    9.0 % of the diagonal off, 2,102 vertices over 2 %), the one after with
+    none made a handle.  The shape rounds now also run where patches are
+    left without a junction, until a round of the right shape has none:
+    measured 6.1 % and 1,559 vertices (the ears at 990 faces)."""
+    from topoest_cl.metrics import point_to_mesh
+
+    v, f = io.read_mesh(data_file("stanford-bunny.obj"))
+    r = estimate((v, f), 101)
+    assert_cts(r, genus=0)
+    assert r.stats["coarse_patches_left"] == 0 and r.stats["shape_rounds"] >= 1
+    d = np.abs(point_to_mesh(v, r.vertices, r.faces)) / np.linalg.norm(np.ptp(v, axis=0))
+    assert d.max() < 0.07 and (d > 0.02).sum() < 1800
+
+
 @pytest.mark.parametrize("k, far", [(100, 0.07), (400, 0.03)])
 def test_a_small_separate_piece_of_the_data_is_meshed(k, far):
     """bun000 holds a separate piece of 388 points (2 % of a patch at K =
@@ -739,7 +756,10 @@ def test_patches_too_small_to_split_are_laid_out_anew(monkeypatch):
     monkeypatch.setattr(part_mod, "reseed", lambda *a, **kw: reseeds.append(len(a[2])) or real_reseed(*a, **kw))
     pts = io.read_points(data_file("bun000.ply"))
     r = estimate(pts, 2521, seed=77671)
-    assert calls == [2521, 2521] and len(reseeds) == 1 and r.stats["fold_rounds"] == 1
+    # (first a shape round: 21 patches without a junction; then the fold
+    # round at the same number of patches)
+    assert len(calls) == 3 and calls[0] == 2521 and calls[1] == calls[2]
+    assert len(reseeds) == 1 and r.stats["fold_rounds"] == 1
     assert r.stats["faces_against"] == 0
     t = assert_cts(r, genus=0, components=None)
     assert t.boundary_loops >= 1
@@ -759,6 +779,7 @@ def test_no_round_is_run_again_where_nothing_changes(monkeypatch):
     monkeypatch.setattr(sys.modules["topoest_cl.partition"], "reseed", lambda points, part, patches, **kw: part)
     pts = io.read_points(data_file("bun000.ply"))
     r = estimate(pts, 2521, seed=77671)
-    assert calls == [2521] and r.stats["fold_rounds"] == 0 and r.stats["faces_against"] > 0
+    # (the shape round that gives the 21 patches without a junction theirs, then none)
+    assert len(calls) == 2 and r.stats["fold_rounds"] == 0 and r.stats["faces_against"] > 0
     t = assert_cts(r, genus=0, components=None)
     assert t.boundary_loops >= 1

@@ -397,7 +397,7 @@ def _mesh_refined(prep: _Prepared, part, k: int, **kw) -> TopologyResult:
                 break
             part = finer
             res, coarse, part, labels, more = _topology_rounds(prep, part, k, first=False, **kw0)
-            (res, coarse, part, labels, more), n_shape = _shape_rounds(prep, k, (res, coarse, part, labels, more), fold_ref, **kw0)
+            (res, coarse, part, labels, more), n_shape = _shape_rounds(prep, k, (res, coarse, part, labels, more), fold_ref, fill=False, **kw0)
             shape["shape_rounds"] += n_shape
         except RuntimeError:
             # no polyhedral model from the finer patches (a 100 x 100 x 1
@@ -592,21 +592,35 @@ def _shape_differs(res: TopologyResult, ref: tuple[int, bool]) -> bool:
     return int(res.stats["genus"]) != genus or (closed and int(res.stats["boundary_loops"]) > 0)
 
 
-def _shape_rounds(prep: _Prepared, k: int, rounds: tuple, ref: tuple[int, bool] | None, *, device, seed: int) -> tuple[tuple, int]:
+def _shape_rounds(prep: _Prepared, k: int, rounds: tuple, ref: tuple[int, bool] | None, *, device, seed: int, fill: bool = True) -> tuple[tuple, int]:
     """``rounds`` (:func:`_topology_rounds`' result) as it is where its mesh
-    has the shape ``ref`` (:func:`_reference_shape`; None: any); else, at
-    most :data:`SHAPE_ROUNDS` times, the :data:`SHAPE_SPLIT_SHARE` of
-    partition patches with the farthest input point from the fan mesh are
-    split in two and the topology run again, until the shape is ``ref``'s;
-    the first such result is returned, or the given one where none is; and
-    the number of rounds run."""
+    has the shape ``ref`` (:func:`_reference_shape`; None: any) and every
+    patch a junction; else, at most :data:`SHAPE_ROUNDS` times, the
+    :data:`SHAPE_SPLIT_SHARE` of partition patches with the farthest input
+    point from the fan mesh are split in two and the topology run again,
+    until the shape is ``ref``'s (or, without one, the given one's) and no
+    patch is left without a junction (such a patch's region is missing
+    from the mesh: the bunny mesh at K = 101, seed 0, kept 12 round its
+    ears, 9 % of the diagonal off, where the round that had none made a
+    handle).  Returns the first such result, else the one of that shape
+    with the fewest such patches, else the given one; and the number of
+    rounds run.  ``fill=False``: for the shape only (the fold rounds, which
+    go by faces against the data: bun000 at K = 2,521, seed 77671, ran 3
+    such rounds more for nothing, 1 s)."""
     from .metrics import point_to_mesh
     from .partition import refine
 
-    if ref is None or not _shape_differs(rounds[0], ref):
+    wrong = ref is not None and _shape_differs(rounds[0], ref)
+    if not wrong and (rounds[1].size == 0 or not fill):
         return rounds, 0
+    shape0 = _shape(rounds[0])
+
+    def fits(res: TopologyResult) -> bool:
+        return not _shape_differs(res, ref) if ref is not None else _shape(res) == shape0
+
     sp = prep.surface.points
     cur = rounds
+    best = None if wrong else rounds
     refined = rounds[4]
     n_round = 0
     for n_round in range(1, SHAPE_ROUNDS + 1):
@@ -624,9 +638,11 @@ def _shape_rounds(prep: _Prepared, k: int, rounds: tuple, ref: tuple[int, bool] 
             break
         refined += int(split.size) + more
         cur = (res2, coarse2, part2, labels2, refined)
-        if not _shape_differs(res2, ref):
-            return cur, n_round
-    return rounds, n_round
+        if fits(res2) and (best is None or coarse2.size < best[1].size):
+            best = cur
+            if coarse2.size == 0 or not fill:
+                return cur, n_round
+    return (rounds if best is None else best), n_round
 
 
 def _input_genus(surface: Surface) -> int | None:
