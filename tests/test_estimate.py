@@ -330,6 +330,25 @@ def test_no_region_is_left_out_where_a_round_of_the_right_shape_has_it():
     assert d.max() < 0.07 and (d > 0.02).sum() < 1800
 
 
+def test_a_range_view_at_low_k_keeps_its_regions():
+    """bun000 at K = 89, seed 17645 (found exploring): each refinement round
+    left more patches without a junction (13, 18, 32, 59: rows of patches
+    along strips of the view, each meeting two others), and the last was
+    kept: 12.4 % of the points over 2 % of the diagonal from the mesh, 23.5
+    % the farthest.  The shape round that follows splits the farthest
+    patches, and none is left: measured 4.4 % and 12.0 %, at 959 faces
+    instead of 444."""
+    from topoest_cl.metrics import point_to_mesh
+
+    p = io.read_points(data_file("bun000.ply"))
+    r = estimate(p, 89, seed=17645)
+    t = assert_cts(r, genus=0, components=None)
+    assert t.boundary_loops >= 1
+    assert r.stats["coarse_patches_left"] == 0 and r.stats["shape_rounds"] >= 1
+    d = np.abs(point_to_mesh(p, r.vertices, r.faces)) / np.linalg.norm(np.ptp(p, axis=0))
+    assert (d > 0.02).mean() < 0.06 and d.max() < 0.15
+
+
 @pytest.mark.parametrize("k, far", [(100, 0.07), (400, 0.03)])
 def test_a_small_separate_piece_of_the_data_is_meshed(k, far):
     """bun000 holds a separate piece of 388 points (2 % of a patch at K =
