@@ -111,6 +111,25 @@ def test_cases_found_exploring_random_k_and_seeds(name, k, seed, genus, loops):
         assert_cts(estimate(io.read_mesh(p)[0], k, seed=seed, adapt_iterations=0), genus=genus, loops=loops)
 
 
+@pytest.mark.parametrize("k, seed", [(642, 12843), (584, 2732)])
+def test_a_handle_of_the_sampling_is_taken_out(k, seed, monkeypatch):
+    """The fandisk points at 10 points a patch (found exploring, 2 of about
+    1,700 random K and seeds): genus 1, by a handle about 80 faces round
+    across a groove, with no reference shape to tell (too few points a
+    patch).  Such a handle, within three rings of a patch centre, is the
+    sampling's; the patches round it are laid out anew
+    (:func:`~topoest_cl.pipeline._handle_rounds`): genus 0 after one round."""
+    import topoest_cl.pipeline as P
+
+    pts = io.read_points(data_file("fandisk.obj"))
+    r = estimate(pts, k, seed=seed)
+    assert_cts(r, genus=0, loops=0)
+    assert r.stats["handle_rounds"] >= 1 and r.stats["faces_against"] == 0
+    monkeypatch.setattr(P, "HANDLE_ROUNDS", 0)
+    r0 = estimate(pts, k, seed=seed, adapt_iterations=0)
+    assert r0.stats["genus"] == 1 and r0.stats["handle_rounds"] == 0
+
+
 def test_a_hole_off_the_data_border_is_refined_not_kept():
     """Found exploring: a double torus at K = 34 (seed 76403), two patches
     round a tube, left a dual hole of 11 patches that the probes rightly

@@ -87,3 +87,79 @@ def test_moebius_strip_is_not_orientable():
         f += [[a0, b0, a1], [a1, b0, b1]]
     with pytest.raises(ValueError, match="not orientable"):
         orient_faces(np.array(f))
+
+
+def _grid_with_a_small_handle(n: int = 20, a: tuple[int, int] = (5, 5), b: tuple[int, int] = (5, 8), handle: bool = True) -> tuple[np.ndarray, np.ndarray]:
+    """A flat ``n`` x ``n`` grid of quads (two triangles each) with the
+    cells ``a`` and ``b`` taken out and their rims joined by a tube of four
+    quads: genus 1, one border, the handle a few rings across (``handle``
+    False: the plain grid)."""
+    idx = np.arange((n + 1) ** 2).reshape(n + 1, n + 1)
+    faces = []
+    for i in range(n):
+        for j in range(n):
+            if handle and (i, j) in (a, b):
+                continue
+            v00, v10, v01, v11 = idx[i, j], idx[i + 1, j], idx[i, j + 1], idx[i + 1, j + 1]
+            faces += [(v00, v10, v11), (v00, v11, v01)]
+
+    def rim(c):
+        i, j = c
+        return [idx[i, j], idx[i + 1, j], idx[i + 1, j + 1], idx[i, j + 1]]
+
+    ra, rb = rim(a), rim(b)
+    for s in range(4 if handle else 0):
+        a0, a1, b0, b1 = ra[s], ra[(s + 1) % 4], rb[s], rb[(s + 1) % 4]
+        faces += [(a0, b0, b1), (a0, b1, a1)]
+    v = np.stack(np.meshgrid(np.arange(n + 1.0), np.arange(n + 1.0), indexing="ij"), -1).reshape(-1, 2)
+    return np.c_[v, np.zeros(len(v))], np.array(faces, np.int64)
+
+
+def test_local_handles_finds_a_handle_a_few_rings_across():
+    from topoest_cl.topology import local_handles
+
+    v, f = _grid_with_a_small_handle()
+    assert surface_shape(f) == (1, 1, 1)
+    h = local_handles(f, len(v))
+    idx = np.arange(21 * 21).reshape(21, 21)
+    # round the tube, not far from it
+    assert h[idx[5, 5]] and h[idx[6, 9]] and h[idx[5, 7]]
+    assert not h[idx[0, 0]] and not h[idx[15, 15]] and not h[idx[5, 15]]
+    # one ring round a rim vertex does not reach the other rim
+    assert not local_handles(f, len(v), rings=1).any()
+    # centres given: the same answers for those
+    c = np.array([idx[5, 5], idx[0, 0], idx[6, 9]])
+    assert local_handles(f, len(v), centres=c).tolist() == h[c].tolist()
+    # none on the plain grid, nor on a small torus all within reach (the
+    # handle is the whole surface's, not a neighbourhood's)
+    v0, f0 = _grid_with_a_small_handle(handle=False)
+    assert surface_shape(f0) == (0, 1, 1) and not local_handles(f0, len(v0)).any()
+    ft = _torus_grid(6, 4)
+    assert surface_shape(ft) == (1, 0, 1) and not local_handles(ft, 24).any()
+
+
+def _torus_grid(n: int, m: int) -> np.ndarray:
+    """Faces of an ``n`` x ``m`` quad grid closed both ways (a torus)."""
+    idx = np.arange(n * m).reshape(n, m)
+    f = []
+    for i in range(n):
+        for j in range(m):
+            v00, v10, v01, v11 = idx[i, j], idx[(i + 1) % n, j], idx[i, (j + 1) % m], idx[(i + 1) % n, (j + 1) % m]
+            f += [(v00, v10, v11), (v00, v11, v01)]
+    return np.array(f, np.int64)
+
+
+def test_no_local_handle_on_meshes_of_real_handles():
+    """The rocker arm's handle and a torus's are not within a few rings of
+    any patch centre, at K = 50 to 1,000 and 20 to 200."""
+    import shapes
+
+    from topoest_cl import estimate
+    from topoest_cl.topology import local_handles
+
+    pts = io.read_points(data_file("rocker-arm.obj"))
+    for data, ks in ((pts, (50, 200, 1000)), (shapes.torus(), (20, 100)), (shapes.double_torus(), (100,))):
+        for k in ks:
+            r = estimate(data, k, adapt_iterations=0)
+            assert r.stats["genus"] >= 1
+            assert not local_handles(r.faces, len(r.vertices), 3, np.arange(r.stats["patches"])).any()

@@ -331,7 +331,8 @@ def _mesh_refined(prep: _Prepared, part, k: int, **kw) -> TopologyResult:
     res, coarse, part, labels, refined = _topology_rounds(prep, part, k, **kw0)
     ref, t_ref = _reference_shape(prep, part, k, **kw0)
     (res, coarse, part, labels, refined), n_shape = _shape_rounds(prep, k, (res, coarse, part, labels, refined), ref, **kw0)
-    shape = {"reference_genus": -1 if ref is None else ref[0], "shape_rounds": n_shape, "reference": t_ref}
+    (res, coarse, part, labels, refined), n_handle = _handle_rounds(prep, k, (res, coarse, part, labels, refined), ref, **kw0)
+    shape = {"reference_genus": -1 if ref is None else ref[0], "shape_rounds": n_shape, "handle_rounds": n_handle, "reference": t_ref}
     # a fold round that changes the shape is brought back to the reference's
     # (the rocker arm mesh, K = 50, seed 0: the third round left no face
     # turned over but lost the handle)
@@ -483,6 +484,7 @@ def _finish(res: TopologyResult, coarse: np.ndarray, refined: int, t_refine: flo
     res.stats["patches_refined"] = refined
     res.stats["reference_genus"] = shape["reference_genus"]
     res.stats["shape_rounds"] = shape["shape_rounds"]
+    res.stats["handle_rounds"] = shape["handle_rounds"]
     res.timings["reference"] = shape["reference"]
     res.stats["coarse_patches_left"] = int(coarse.size)
     if t_refine is not None:
@@ -643,6 +645,54 @@ def _shape_rounds(prep: _Prepared, k: int, rounds: tuple, ref: tuple[int, bool] 
             if coarse2.size == 0 or not fill:
                 return cur, n_round
     return (rounds if best is None else best), n_round
+
+
+def _handle_rounds(prep: _Prepared, k: int, rounds: tuple, ref: tuple[int, bool] | None, *, device, seed: int) -> tuple[tuple, int]:
+    """``rounds`` (:func:`_topology_rounds`' result) with the handles that
+    lie within :data:`HANDLE_RINGS` rings of a patch centre
+    (:func:`topology.local_handles`: the sampling's, not the surface's)
+    taken out where it can be: a point cloud's mesh without a reference
+    shape (at under 50 points a patch), the patches there laid out anew
+    (:func:`~topoest_cl.partition.reseed`, another draw each round) and the
+    topology run again, at most :data:`HANDLE_ROUNDS` times.  A round is
+    kept where its genus is lower, its loops and components the same and
+    no more patches are left without a junction.  The fandisk points at K
+    = 642, seed 12843, and 584, seed 2732 (10 points a patch): genus 1 by
+    a handle across a groove, 0 after one round.  Returns the result and
+    the number of rounds run."""
+    from .partition import reseed
+    from .topology import local_handles
+
+    if ref is not None or prep.surface.is_mesh or int(rounds[0].stats["genus"]) <= 0:
+        return rounds, 0
+    cur = rounds
+    n_round = 0
+    for n_round in range(1, HANDLE_ROUNDS + 1):
+        r, coarse, part, labels, refined = cur
+        kk = int(r.stats["patches"])
+        found = local_handles(r.faces, len(r.initial_vertices), HANDLE_RINGS, np.arange(kk))
+        if not found.any():
+            return cur, n_round - 1
+        sub = labels.copy()
+        sub[sub < 0] = kk  # (never laid out anew for being unlabelled)
+        patches = _coarse_patches(part.labels, sub, np.r_[~found, True], prep.surface.edges)
+        finer = reseed(prep.surface.points, part, patches, seed=seed + 7 * n_round, device=device)
+        if finer is part:
+            break
+        try:
+            res2, coarse2, part2, labels2, more = _topology_rounds(prep, finer, k, first=False, device=device, seed=seed)
+        except RuntimeError:
+            continue
+        s2, s1 = _shape(res2), _shape(r)
+        if s2[0] < s1[0] and s2[1:] == s1[1:] and coarse2.size <= coarse.size:
+            cur = (res2, coarse2, part2, labels2, refined + int(patches.size) + more)
+    return cur, n_round
+
+
+#: Rounds of :func:`_handle_rounds` at most, and the rings round a patch
+#: centre within which a handle is the sampling's.
+HANDLE_ROUNDS = 3
+HANDLE_RINGS = 3
 
 
 def _input_genus(surface: Surface) -> int | None:

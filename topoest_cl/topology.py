@@ -187,6 +187,49 @@ class MeshTopology:
         return out
 
 
+def local_handles(faces: np.ndarray, n_vertices: int, rings: int = 3, centres: np.ndarray | None = None) -> np.ndarray:
+    """``(C,) bool`` for the ``centres`` ``(C,)`` (default: every vertex):
+    whether the neighbourhood of ``rings`` rings round it (the faces with
+    all three corners within ``rings`` edges of it) holds a handle, a
+    connected piece of genus at least 1.  A handle that small is the
+    sampling's, not the surface's, where the mesh is much larger than the
+    neighbourhood (the fandisk points at K = 642, 10 points a patch: a
+    handle 80 faces round, across a groove; the rocker arm's own handle is
+    no such neighbourhood's at K = 50-1000, nor a torus's at K = 20-200).
+    Neighbourhoods with Euler characteristic under 0 (genus 1 with one
+    border has -1) are candidates; each is then checked by
+    :func:`surface_shape`."""
+    from scipy.sparse import csr_matrix
+
+    f = np.asarray(faces, np.int64)
+    c = np.arange(n_vertices) if centres is None else np.asarray(centres, np.int64)
+    out = np.zeros(c.size, bool)
+    if f.shape[0] == 0 or c.size == 0:
+        return out
+    e, _, fe = edges_of(f)
+    nv, nt, ne = n_vertices, f.shape[0], len(e)
+    adj = csr_matrix((np.ones(2 * ne, np.int32), (np.r_[e[:, 0], e[:, 1]], np.r_[e[:, 1], e[:, 0]])), shape=(nv, nv))
+    reach = csr_matrix((np.ones(c.size, np.int32), (np.arange(c.size), c)), shape=(c.size, nv))
+    for _ in range(rings):
+        reach = reach + reach @ adj
+        reach.data[:] = 1
+    # faces inside each neighbourhood (C, T): all three corners reached
+    rows = np.repeat(np.arange(nt), 3)
+    fv = csr_matrix((np.ones(3 * nt, np.int32), (rows, f.reshape(-1))), shape=(nt, nv))
+    inside = (reach @ fv.T.tocsr()).tocsr()
+    inside.data = (inside.data == 3).astype(np.int32)
+    inside.eliminate_zeros()
+    # their vertices and edges, each counted once
+    fed = csr_matrix((np.ones(3 * nt, np.int32), (rows, fe.reshape(-1))), shape=(nt, ne))
+    n_f = inside.getnnz(axis=1)
+    chi = (inside @ fv).getnnz(axis=1) - (inside @ fed).getnnz(axis=1) + n_f
+    for i in np.flatnonzero((chi < 0) & (n_f < nt)):
+        sub = f[inside.indices[inside.indptr[i]:inside.indptr[i + 1]]]
+        shape = surface_shape(np.unique(sub, return_inverse=True)[1].reshape(-1, 3))
+        out[i] = shape is not None and shape[2] == 1 and shape[0] >= 1
+    return out
+
+
 def surface_shape(faces: np.ndarray, edges: tuple[np.ndarray, np.ndarray] | None = None) -> tuple[int, int, int] | None:
     """Genus (summed over components), boundary loops and components of the
     surface ``faces (F, 3)`` form, from its connectivity alone; None where an
