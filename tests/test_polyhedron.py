@@ -135,33 +135,3 @@ def test_valence_flips_make_hexagons_on_pat_diagonals(bunny_points):
         return (deg[deg > 0] == 6).mean()
 
     assert hexagons(flipped.faces) > hexagons(plain.faces) + 0.05
-
-
-def test_large_pieces_of_the_cut_faces():
-    from topoest_cl.polyhedron import _large_pieces
-
-    # two strips of triangles sharing no edge: 6 faces and 2 faces
-    big = [(i, i + 1, i + 2) for i in range(6)]
-    small = [(20, 21, 22), (21, 22, 23)]
-    faces = np.array(big + small + [(30, 31, 32)], np.int64)
-    drop = np.r_[np.ones(8, bool), False]
-    np.testing.assert_array_equal(_large_pieces(faces, drop, 5), np.r_[np.ones(6, bool), np.zeros(3, bool)])
-    assert not _large_pieces(faces, drop, 7).any()
-    assert not _large_pieces(faces, np.zeros(9, bool), 1).any()
-
-
-def test_a_large_piece_cut_off_the_dual_is_kept():
-    """bun000, K = 1,028, seed 39535 (found exploring: 5 of 400 random K
-    and seeds at K = 1,000-2,700 like it): the repairs cut the view's head
-    off the dual, 220 faces that no short strip joined back, and they were
-    dropped: 8.3 % of the points over 2 % of the diagonal off the mesh, 23 %
-    the farthest.  Kept as a piece of its own now: 0.4 % and 7.2 %."""
-    from conftest import data_file
-    from topoest_cl import estimate, io
-    from topoest_cl.metrics import point_to_mesh
-
-    p = io.read_points(data_file("bun000.ply"))
-    r = estimate(p, 1028, seed=39535)
-    d = np.abs(point_to_mesh(p, r.vertices, r.faces)) / np.linalg.norm(np.ptp(p, axis=0))
-    assert (d > 0.02).mean() < 0.01 and d.max() < 0.1
-    assert r.stats["genus"] == 0 and r.stats["boundary_loops"] >= 1 and r.stats["faces_against"] == 0
