@@ -693,30 +693,6 @@ def _zip(a: list[int], b: list[int], centroids: np.ndarray) -> tuple[list[tuple[
     return best[0], best[1] / max(1, len(best[0]))
 
 
-#: A piece cut off from the dual (:func:`_spurious_components`) with at
-#: least this many faces is kept where no strip joins it back.
-KEEP_CUT_FACES = 20
-
-
-def _large_pieces(faces: np.ndarray, drop: np.ndarray, min_faces: int) -> np.ndarray:
-    """``(F,) bool``: the faces of ``drop`` in its edge-connected pieces of
-    at least ``min_faces`` faces."""
-    from scipy.sparse import coo_matrix
-    from scipy.sparse.csgraph import connected_components
-
-    out = np.zeros(len(faces), bool)
-    idx = np.flatnonzero(drop)
-    if idx.size < min_faces:
-        return out
-    cut = faces[idx]
-    k = int(faces.max()) + 1
-    e, _, _ = edges_of(cut)
-    _, comp = connected_components(coo_matrix((np.ones(len(e)), (e[:, 0], e[:, 1])), shape=(k, k)), directed=False)
-    fcomp = comp[cut[:, 0]]
-    out[idx] = np.bincount(fcomp, minlength=k)[fcomp] >= min_faces
-    return out
-
-
 def _rejoin_cut_off(faces: np.ndarray, drop: np.ndarray, centroids: np.ndarray, min_faces: int = 20) -> list[tuple[int, int, int]]:
     """Strips (:func:`_zip`) that join each large piece cut off from the
     dual (``drop``: its faces, about to be removed) by its longest border loop to
@@ -925,11 +901,6 @@ def build_dual(
                 fvotes = np.concatenate([fvotes, np.zeros(len(strips), np.int64)])
                 stats["rejoined"] += len(strips)
                 continue
-            # a large piece that no short strip joins stays, a component of
-            # its own: dropped, its region would be missing from the mesh
-            # (bun000, K = 1,028, seed 39535: 220 faces, the head of the
-            # view, 8 % of its points 2 % of the diagonal or more off)
-            drop &= ~_large_pieces(faces, drop, KEEP_CUT_FACES)
         if not drop.any() and not _orientable(faces):
             drop = _local_twist(faces, fvotes)
             if not drop.any():
