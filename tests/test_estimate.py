@@ -368,6 +368,26 @@ def test_a_range_view_at_low_k_keeps_its_regions():
     assert (d > 0.02).mean() < 0.06 and d.max() < 0.15
 
 
+def test_patches_too_small_to_split_are_laid_out_anew_in_the_topology_rounds():
+    """bun000 at K = 1,028, seed 39535 (found exploring: 5 of 400 random K
+    and seeds at K = 1,000-2,700 like it): the repairs cut the view's head
+    off the dual, and two rounds of splitting left ever more patches without
+    a junction (155, 262, 301; too small to split again): 8.3 % of the
+    points over 2 % of the diagonal from the mesh, 23 % the farthest.  The
+    round that cannot split lays them out anew
+    (:func:`~topoest_cl.partition.reseed`): 0.4 % and 7.2 %, 3 components
+    as the data has."""
+    from topoest_cl.metrics import point_to_mesh
+
+    p = io.read_points(data_file("bun000.ply"))
+    r = estimate(p, 1028, seed=39535)
+    t = assert_cts(r, genus=0, components=3)
+    assert t.boundary_loops >= 3 and r.stats["faces_against"] == 0
+    d = np.abs(point_to_mesh(p, r.vertices, r.faces)) / np.linalg.norm(np.ptp(p, axis=0))
+    assert (d > 0.02).mean() < 0.01 and d.max() < 0.1
+    assert r.stats["coarse_patches_left"] < 30
+
+
 @pytest.mark.parametrize("k, far", [(100, 0.07), (400, 0.03)])
 def test_a_small_separate_piece_of_the_data_is_meshed(k, far):
     """bun000 holds a separate piece of 388 points (2 % of a patch at K =
@@ -781,7 +801,7 @@ def test_patches_too_small_to_split_are_laid_out_anew(monkeypatch):
     """bun000 at K = 2521 (16 points per patch; seed 77671, found exploring):
     33 faces against the data, round patches too small to split in two
     (:func:`refine` hands back the partition as it was).  The fold round
-    lays them out anew (:func:`~topoest_cl.partition.reseed`) instead: one
+    lays them out anew (:func:`~topoest_cl.partition.reseed`) instead: a
     round at the same K, none left against."""
     import sys
 
@@ -794,10 +814,10 @@ def test_patches_too_small_to_split_are_laid_out_anew(monkeypatch):
     monkeypatch.setattr(part_mod, "reseed", lambda *a, **kw: reseeds.append(len(a[2])) or real_reseed(*a, **kw))
     pts = io.read_points(data_file("bun000.ply"))
     r = estimate(pts, 2521, seed=77671)
-    # (first a shape round: 21 patches without a junction; then the fold
-    # round at the same number of patches)
-    assert len(calls) == 3 and calls[0] == 2521 and calls[1] == calls[2]
-    assert len(reseeds) == 1 and r.stats["fold_rounds"] == 1
+    # (21 patches without a junction, too small to split, are laid out anew
+    # first, then those round the faces against: every round at K = 2521)
+    assert set(calls) == {2521} and len(calls) >= 3
+    assert len(reseeds) >= 2 and r.stats["fold_rounds"] == 1
     assert r.stats["faces_against"] == 0
     t = assert_cts(r, genus=0, components=None)
     assert t.boundary_loops >= 1
@@ -817,7 +837,6 @@ def test_no_round_is_run_again_where_nothing_changes(monkeypatch):
     monkeypatch.setattr(sys.modules["topoest_cl.partition"], "reseed", lambda points, part, patches, **kw: part)
     pts = io.read_points(data_file("bun000.ply"))
     r = estimate(pts, 2521, seed=77671)
-    # (the shape round that gives the 21 patches without a junction theirs, then none)
-    assert len(calls) == 2 and r.stats["fold_rounds"] == 0 and r.stats["faces_against"] > 0
+    assert calls == [2521] and r.stats["fold_rounds"] == 0 and r.stats["faces_against"] > 0
     t = assert_cts(r, genus=0, components=None)
     assert t.boundary_loops >= 1

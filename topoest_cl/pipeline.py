@@ -506,7 +506,8 @@ FOLD_GAIN = 0.25
 def _topology_rounds(prep: _Prepared, part, k: int, *, device, seed: int, first: bool = True):
     """:func:`_mesh`, then, while some patches got no junction (a thin part
     narrower than a patch: the dual cannot represent it and its points would
-    be far from the mesh), split those patches and their neighbours in two,
+    be far from the mesh), split those patches and their neighbours in two
+    (where none can be split, lay them out anew: :func:`partition.reseed`),
     re-run Lloyd and mesh again; at most :data:`REFINE_ROUNDS` rounds, keeping
     the first result with no such patch (else the last one).  On an input
     mesh, whose genus is known, a round of another genus is not kept while
@@ -514,18 +515,29 @@ def _topology_rounds(prep: _Prepared, part, k: int, *, device, seed: int, first:
     made a handle where the first had the bunny's genus 0).  Returns the
     result, its coarse patches, its partition, its points' patches and the
     number of patches split."""
-    from .partition import refine
+    from .partition import refine, reseed
 
     kw0 = {"device": device, "seed": seed}
     res, coarse, labels = _mesh(prep, part, k, refine_openings=first, **kw0)
     rounds = [(res, coarse, part, labels)]
     refined = 0
-    for _ in range(REFINE_ROUNDS):
+    laid_out_anew = None  # patches left before the last round that laid them out anew
+    for n_round in range(REFINE_ROUNDS):
         if coarse.size == 0:
             break
         finer = refine(prep.surface.points, part, coarse, seed=seed, device=device)
         if finer is part:
-            break  # nothing could be split: the same round again
+            # none can be split (under 20 points each): laid out anew instead
+            # (bun000, K = 1,028, seed 39535: two rounds of splitting had left
+            # 155 -> 262 -> 301 such patches, the view's head cut off the dual
+            # and 8.3 % of the points over 2 % of the diagonal off; 15 and
+            # 0.4 % after this one)
+            finer = reseed(prep.surface.points, part, coarse, seed=seed + n_round, device=device)
+            if finer is not part and laid_out_anew is not None and coarse.size >= laid_out_anew:
+                break  # the last one left no fewer (bun000, K = 2,521: 16, 15, 15)
+            laid_out_anew = coarse.size
+        if finer is part:
+            break  # not even that changed a label: the same round again
         part = finer
         refined += int(coarse.size)
         res, coarse, labels = _mesh(prep, part, k, refine_openings=False, **kw0)
@@ -546,6 +558,11 @@ SHAPE_ROUNDS = 3
 #: input point farthest from the mesh (the rocker arm points at K = 50-70,
 #: a handle lost at 5 of 30 seeds: all regained in 1-2 rounds).
 SHAPE_SPLIT_SHARE = 0.2
+#: Shape rounds run for patches left without a junction (the shape being
+#: right) where they and their neighbours are at least this share of the
+#: partition's (bun000 at K = 500-2,700 keeps about 10, 1-2 %, on a ragged
+#: strip of its border, which the rounds do not reduce: 1-6 s for nothing).
+FILL_MIN_SHARE = 0.03
 #: A point cloud's reference shape is the dual's of its partition with
 #: every patch split in two, REF_DOUBLINGS times (refined by REF_LLOYD Lloyd
 #: passes each), where that leaves REF_POINTS_PER_PATCH points a patch; none
@@ -596,8 +613,8 @@ def _shape_differs(res: TopologyResult, ref: tuple[int, bool]) -> bool:
 
 def _shape_rounds(prep: _Prepared, k: int, rounds: tuple, ref: tuple[int, bool] | None, *, device, seed: int, fill: bool = True) -> tuple[tuple, int]:
     """``rounds`` (:func:`_topology_rounds`' result) as it is where its mesh
-    has the shape ``ref`` (:func:`_reference_shape`; None: any) and every
-    patch a junction; else, at most :data:`SHAPE_ROUNDS` times, the
+    has the shape ``ref`` (:func:`_reference_shape`; None: any) and under
+    :data:`FILL_MIN_SHARE` of its patches are left without a junction; else, at most :data:`SHAPE_ROUNDS` times, the
     :data:`SHAPE_SPLIT_SHARE` of partition patches with the farthest input
     point from the fan mesh are split in two and the topology run again,
     until the shape is ``ref``'s (or, without one, the given one's) and no
@@ -613,7 +630,7 @@ def _shape_rounds(prep: _Prepared, k: int, rounds: tuple, ref: tuple[int, bool] 
     from .partition import refine
 
     wrong = ref is not None and _shape_differs(rounds[0], ref)
-    if not wrong and (rounds[1].size == 0 or not fill):
+    if not wrong and (rounds[1].size < FILL_MIN_SHARE * rounds[2].k or not fill):
         return rounds, 0
     shape0 = _shape(rounds[0])
 
@@ -644,6 +661,8 @@ def _shape_rounds(prep: _Prepared, k: int, rounds: tuple, ref: tuple[int, bool] 
             best = cur
             if coarse2.size == 0 or not fill:
                 return cur, n_round
+        elif not wrong:
+            break  # a round for such patches alone that left no fewer: the next would not either
     return (rounds if best is None else best), n_round
 
 
