@@ -726,6 +726,27 @@ def test_against_rule_on_corners():
     assert _against_corners(nf[None].repeat(2, 0), np.broadcast_to(fn, (2, len(cases), 3))).shape == (2, len(cases))
 
 
+def test_min_angles_match_the_corner_angles():
+    """The sliver pass's smallest angle (law of cosines on the shortest
+    edge) is the smallest of the three corner angles, degenerate triangles
+    included (0 where an edge or the whole triangle has no length)."""
+    from topoest_cl.adapt import _min_angles
+    from topoest_cl.report import triangle_angles
+
+    rng = np.random.default_rng(3)
+    p = rng.normal(size=(500, 3, 3))
+    p[:50, 2] = p[:50, 0] + 1e-3 * rng.normal(size=(50, 3))  # slivers
+    p[50:60, 1] = p[50:60, 0]  # an edge of no length
+    p[60:65] = p[60:65, :1]  # a point
+    v = p.reshape(-1, 3)
+    f = np.arange(len(v)).reshape(-1, 3)
+    ref = triangle_angles(v, f).min(axis=1)
+    got = _min_angles(p)
+    np.testing.assert_allclose(got[65:], ref[65:], atol=1e-8)
+    assert (got[50:65] == 0).all()
+    assert _min_angles(p.reshape(5, 100, 3, 3)).shape == (5, 100)
+
+
 def test_steep_pass_leaves_a_smooth_surface_alone(fan_mesh):
     """On a sphere no face stands steeply: the pass moves nothing and the
     result is the one without it, bit for bit."""
