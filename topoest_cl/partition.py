@@ -525,24 +525,15 @@ def refine(
     re-clustering the topology stage asks for where patches are too coarse
     for the surface (a thin part narrower than a patch).  The rest of the
     partition is already converged, so a few passes (``max_iter``) suffice."""
-    t_start = time.perf_counter()
-    pts = as_points(points)
-    dev = _device.get_device(device)
-    rng = np.random.default_rng(seed + 7919 * (part.k + 1))
-    centre, scale = _frame(pts)
-    x32 = ((pts - centre) / scale).astype(np.float32)
-    cl = _Cloud(x32.astype(np.float64))
-    assigner = Assigner(x32, dev)
-    labels = part.labels.astype(np.int64)
-    k0 = part.k
-    c, counts, sse = _centroids(cl, labels, k0)
-    chosen = np.zeros(k0, bool)
+    lo = _Local(points, part, device, seed + 7919 * (part.k + 1))
+    c, counts, sse = _centroids(lo.cl, lo.labels, part.k)
+    chosen = np.zeros(part.k, bool)
     chosen[np.asarray(patches, np.int64)] = True
     chosen &= counts >= 2 * MIN_POINTS_PER_PATCH
     if not chosen.any():
         return part
-    labels, c, made = _split(cl, labels, c, counts, np.where(chosen, sse, 0.0), int(chosen.sum()), rng)
-    return _relloyd(pts, part, cl, assigner, labels, c, centre, scale, max_iter, tol, t_start, dev)
+    labels, c, made = _split(lo.cl, lo.labels, c, counts, np.where(chosen, sse, 0.0), int(chosen.sum()), lo.rng)
+    return lo.lloyd(labels, c, max_iter, tol)
 
 
 def reseed(
@@ -563,53 +554,62 @@ def reseed(
     face turned over there (bun000 at K = 2,172: 18 points a patch, one
     face against the data, none after one round).  Returns ``part`` itself
     where the labels come out the same."""
-    t_start = time.perf_counter()
-    pts = as_points(points)
-    dev = _device.get_device(device)
-    rng = np.random.default_rng(seed + 104729 * (part.k + 1))
-    centre, scale = _frame(pts)
-    x32 = ((pts - centre) / scale).astype(np.float32)
-    cl = _Cloud(x32.astype(np.float64))
-    assigner = Assigner(x32, dev)
-    labels = part.labels.astype(np.int64)
-    c, counts, _ = _centroids(cl, labels, part.k)
+    lo = _Local(points, part, device, seed + 104729 * (part.k + 1))
+    c, counts, _ = _centroids(lo.cl, lo.labels, part.k)
     which = np.unique(np.asarray(patches, np.int64))
     which = which[counts[which] > 0]
     if which.size == 0:
         return part
     # one random member of each patch: grouped by patch, a uniform pick per group
-    order = np.argsort(labels, kind="stable")
+    order = np.argsort(lo.labels, kind="stable")
     start = np.r_[0, np.cumsum(counts.astype(np.int64))[:-1]]
-    pick = order[start[which] + (rng.random(which.size) * counts[which]).astype(np.int64)]
-    c[which] = cl.x[pick]
-    out = _relloyd(pts, part, cl, assigner, labels, c, centre, scale, max_iter, tol, t_start, dev)
+    pick = order[start[which] + (lo.rng.random(which.size) * counts[which]).astype(np.int64)]
+    c[which] = lo.cl.x[pick]
+    out = lo.lloyd(lo.labels, c, max_iter, tol)
     return part if out is part or np.array_equal(out.labels, part.labels) else out
 
 
-def _relloyd(pts, part, cl, assigner, labels, c, centre, scale, max_iter: int, tol: float, t_start: float, dev) -> Partition:
-    """Global Lloyd passes from centroids ``c`` (in the ``[-1, 1]`` frame) to
-    convergence, as a new :class:`Partition` after ``part`` (``part`` itself
-    where a patch could not be kept non-empty)."""
-    k = c.shape[0]
-    history: list[float] = []
-    for _ in range(max_iter + 1):
-        lab = assigner(c)
-        c2, cnt, err = _centroids(cl, lab, k)
-        if (cnt == 0).any():
-            c2[cnt == 0] = c[cnt == 0]
-            c = _relocate_empty(cl, lab, c2, cnt == 0)
-            continue
-        labels, c = lab, c2
-        history.append(float(err.sum()))
-        if len(history) > 1 and history[-2] - history[-1] <= tol * history[-2]:
-            break
-    labels = assigner(c)
-    if np.bincount(labels, minlength=k).min() == 0:
-        return part  # could not keep every new patch non-empty: keep the coarser partition
-    cents = c * scale + centre
-    d = pts - cents[labels]
-    inertia = float(np.einsum("ij,ij->", d, d))
-    tm = dict(part.timings)
-    tm["refine"] = tm.get("refine", 0.0) + time.perf_counter() - t_start
-    # "total" stays the first partition's: the topology stage times its refinement rounds itself
-    return Partition(labels=labels.astype(np.int32), centroids=cents, inertia=inertia, history=[h * scale * scale for h in history], timings=tm, device=dev.info.label)
+class _Local:
+    """What :func:`refine` and :func:`reseed` share: ``part``'s points in the
+    ``[-1, 1]`` frame on the device, its labels, an RNG from ``seed``, and
+    the global Lloyd passes that follow the local change."""
+
+    def __init__(self, points: np.ndarray, part: Partition, device, seed: int):
+        self.t_start = time.perf_counter()
+        self.part = part
+        self.pts = as_points(points)
+        self.dev = _device.get_device(device)
+        self.rng = np.random.default_rng(seed)
+        self.centre, self.scale = _frame(self.pts)
+        x32 = ((self.pts - self.centre) / self.scale).astype(np.float32)
+        self.cl = _Cloud(x32.astype(np.float64))
+        self.assigner = Assigner(x32, self.dev)
+        self.labels = part.labels.astype(np.int64)
+
+    def lloyd(self, labels: np.ndarray, c: np.ndarray, max_iter: int, tol: float) -> Partition:
+        """Global Lloyd passes from centroids ``c`` (in the frame) to
+        convergence, as a new :class:`Partition` after ``part`` (``part``
+        itself where a patch could not be kept non-empty)."""
+        k = c.shape[0]
+        history: list[float] = []
+        for _ in range(max_iter + 1):
+            lab = self.assigner(c)
+            c2, cnt, err = _centroids(self.cl, lab, k)
+            if (cnt == 0).any():
+                c2[cnt == 0] = c[cnt == 0]
+                c = _relocate_empty(self.cl, lab, c2, cnt == 0)
+                continue
+            labels, c = lab, c2
+            history.append(float(err.sum()))
+            if len(history) > 1 and history[-2] - history[-1] <= tol * history[-2]:
+                break
+        labels = self.assigner(c)
+        if np.bincount(labels, minlength=k).min() == 0:
+            return self.part  # could not keep every new patch non-empty: keep the coarser partition
+        cents = c * self.scale + self.centre
+        d = self.pts - cents[labels]
+        inertia = float(np.einsum("ij,ij->", d, d))
+        tm = dict(self.part.timings)
+        tm["refine"] = tm.get("refine", 0.0) + time.perf_counter() - self.t_start
+        # "total" stays the first partition's: the topology stage times its refinement rounds itself
+        return Partition(labels=labels.astype(np.int32), centroids=cents, inertia=inertia, history=[h * self.scale * self.scale for h in history], timings=tm, device=self.dev.info.label)
