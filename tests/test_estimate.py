@@ -778,6 +778,31 @@ def test_refine_splits_exactly_the_named_patches(bunny_points):
     assert refine(bunny_points, p, np.array([], np.int64)) is p
 
 
+def test_refine_and_reseed_use_the_local_assignment_on_large_problems(bunny_points, monkeypatch):
+    """Their Lloyd passes score each point against the centroids nearest its
+    own only where a full pass would be large (the reference shape at 10^6
+    points, K = 10,000: 20 -> 3 s); the partition is the same, up to
+    points all but equally near two centroids (float32 sums in another
+    order: 2 of 35,947 here)."""
+    import sys
+
+    from topoest_cl.partition import partition, refine, reseed
+
+    pm = sys.modules["topoest_cl.partition"]
+    p = partition(bunny_points, 200, seed=0)
+    full_r = refine(bunny_points, p, np.arange(0, 200, 3), seed=1)
+    full_s = reseed(bunny_points, p, np.arange(0, 200, 5), seed=1)
+    calls = []
+    real = pm.LocalAssigner.__call__
+    monkeypatch.setattr(pm.LocalAssigner, "__call__", lambda self, c, lab: calls.append(len(c)) or real(self, c, lab))
+    monkeypatch.setattr(pm, "LOCAL_MIN_PAIRS", 1e6)
+    loc_r = refine(bunny_points, p, np.arange(0, 200, 3), seed=1)
+    loc_s = reseed(bunny_points, p, np.arange(0, 200, 5), seed=1)
+    assert len(calls) >= 4
+    assert (loc_r.labels != full_r.labels).mean() < 1e-3
+    assert (loc_s.labels != full_s.labels).mean() < 1e-3
+
+
 def test_reseed_lays_the_named_patches_out_anew(bunny_points):
     from topoest_cl.partition import partition, reseed
 

@@ -585,6 +585,19 @@ class _Local:
         self.cl = _Cloud(x32.astype(np.float64))
         self.assigner = Assigner(x32, self.dev)
         self.labels = part.labels.astype(np.int64)
+        self._x32 = x32
+        self._near: LocalAssigner | None = None
+
+    def assign(self, c: np.ndarray, prev: np.ndarray) -> np.ndarray:
+        """Nearest centroid of each point: by :class:`LocalAssigner` (exact,
+        O(n C)) where a full pass would score :data:`LOCAL_MIN_PAIRS` pairs,
+        as the first partition's passes do (10^6 points at K = 10,000: the
+        reference shape's passes at 40,000 patches took 20 s of a 41 s run)."""
+        if self.pts.shape[0] * c.shape[0] < LOCAL_MIN_PAIRS or c.shape[0] <= 4 * LOCAL_CANDIDATES:
+            return self.assigner(c)
+        if self._near is None:
+            self._near = LocalAssigner(self._x32, self.dev)
+        return self._near(c, prev)
 
     def lloyd(self, labels: np.ndarray, c: np.ndarray, max_iter: int, tol: float) -> Partition:
         """Global Lloyd passes from centroids ``c`` (in the frame) to
@@ -593,7 +606,7 @@ class _Local:
         k = c.shape[0]
         history: list[float] = []
         for _ in range(max_iter + 1):
-            lab = self.assigner(c)
+            lab = self.assign(c, labels)
             c2, cnt, err = _centroids(self.cl, lab, k)
             if (cnt == 0).any():
                 c2[cnt == 0] = c[cnt == 0]
@@ -603,7 +616,7 @@ class _Local:
             history.append(float(err.sum()))
             if len(history) > 1 and history[-2] - history[-1] <= tol * history[-2]:
                 break
-        labels = self.assigner(c)
+        labels = self.assign(c, labels)
         if np.bincount(labels, minlength=k).min() == 0:
             return self.part  # could not keep every new patch non-empty: keep the coarser partition
         cents = c * self.scale + self.centre
