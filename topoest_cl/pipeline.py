@@ -324,7 +324,6 @@ def _mesh_refined(prep: _Prepared, part, k: int, **kw) -> TopologyResult:
     :data:`FOLD_GAIN` of the first one's, else the first.  ``stats["faces_against"]``
     counts those left, ``stats["fold_rounds"]`` the rounds run."""
     from .adapt import adapt
-    from .partition import refine, reseed
 
     kw0 = {"device": kw["device"], "seed": kw["seed"]}
     t_all = time.perf_counter()
@@ -377,21 +376,16 @@ def _mesh_refined(prep: _Prepared, part, k: int, **kw) -> TopologyResult:
         bad = np.zeros(kk, bool)
         fc = res.faces[ad.against_springs]
         bad[fc[fc < kk]] = True
-        sub = labels.copy()
-        sub[sub < 0] = kk  # (never split for being unlabelled)
-        fold_patches = _coarse_patches(part.labels, sub, np.r_[~bad, True], prep.surface.edges)
+        fold_patches = _patches_round(part.labels, labels, bad, prep.surface.edges)
         if fold_patches.size == 0:
             break
         try:
-            finer = refine(prep.surface.points, part, fold_patches, seed=kw["seed"], device=kw["device"])
-            if finer is part:
-                # none of the patches can be split (under twice the minimum
-                # points each): they are laid out anew instead, from another
-                # draw each round (bun000 at K = 2,172, seed 58957, and 2,887,
-                # 5584: one face against, none after one round; K = 2,675,
-                # seed 41701: 1,402, none after three; fandisk points at K =
-                # 571, seed 85913: 7, none after one)
-                finer = reseed(prep.surface.points, part, fold_patches, seed=kw["seed"] + attempt, device=kw["device"])
+            # where none of the patches can be split they are laid out anew,
+            # from another draw each round (bun000 at K = 2,172, seed 58957,
+            # and 2,887, 5584: one face against, none after one round; K =
+            # 2,675, seed 41701: 1,402, none after three; fandisk points at K
+            # = 571, seed 85913: 7, none after one)
+            finer, _ = _split_or_reseed(prep.surface.points, part, fold_patches, seed=kw["seed"], draw=attempt, device=kw["device"])
             if finer is part:
                 # not even that changed a label: every further round would be
                 # this one again (bun000, K = 2521, seed 77671: 5 rounds, 2.3 s)
@@ -515,8 +509,6 @@ def _topology_rounds(prep: _Prepared, part, k: int, *, device, seed: int, first:
     made a handle where the first had the bunny's genus 0).  Returns the
     result, its coarse patches, its partition, its points' patches and the
     number of patches split."""
-    from .partition import refine, reseed
-
     kw0 = {"device": device, "seed": seed}
     res, coarse, labels = _mesh(prep, part, k, refine_openings=first, **kw0)
     rounds = [(res, coarse, part, labels)]
@@ -525,14 +517,13 @@ def _topology_rounds(prep: _Prepared, part, k: int, *, device, seed: int, first:
     for n_round in range(REFINE_ROUNDS):
         if coarse.size == 0:
             break
-        finer = refine(prep.surface.points, part, coarse, seed=seed, device=device)
-        if finer is part:
-            # none can be split (under 20 points each): laid out anew instead
-            # (bun000, K = 1,028, seed 39535: two rounds of splitting had left
-            # 155 -> 262 -> 301 such patches, the view's head cut off the dual
-            # and 8.3 % of the points over 2 % of the diagonal off; 15 and
-            # 0.4 % after this one)
-            finer = reseed(prep.surface.points, part, coarse, seed=seed + n_round, device=device)
+        # where none can be split (under 20 points each) they are laid out
+        # anew (bun000, K = 1,028, seed 39535: two rounds of splitting had
+        # left 155 -> 262 -> 301 such patches, the view's head cut off the
+        # dual and 8.3 % of the points over 2 % of the diagonal off; 15 and
+        # 0.4 % after this one)
+        finer, anew = _split_or_reseed(prep.surface.points, part, coarse, seed=seed, draw=n_round, device=device)
+        if anew:
             if finer is not part and laid_out_anew is not None and coarse.size >= laid_out_anew:
                 break  # the last one left no fewer (bun000, K = 2,521: 16, 15, 15)
             laid_out_anew = coarse.size
@@ -686,15 +677,15 @@ def _handle_rounds(prep: _Prepared, k: int, rounds: tuple, ref: tuple[int, bool]
         return rounds, 0
     cur = rounds
     n_round = 0
+    found_in = found = None  # the mesh last searched for handles, and what it holds
     for n_round in range(1, HANDLE_ROUNDS + 1):
         r, coarse, part, labels, refined = cur
-        kk = int(r.stats["patches"])
-        found = local_handles(r.faces, len(r.initial_vertices), HANDLE_RINGS, np.arange(kk))
+        if found_in is not r:
+            found_in = r
+            found = local_handles(r.faces, len(r.initial_vertices), HANDLE_RINGS, np.arange(int(r.stats["patches"])))
         if not found.any():
             return cur, n_round - 1
-        sub = labels.copy()
-        sub[sub < 0] = kk  # (never laid out anew for being unlabelled)
-        patches = _coarse_patches(part.labels, sub, np.r_[~found, True], prep.surface.edges)
+        patches = _patches_round(part.labels, labels, found, prep.surface.edges)
         finer = reseed(prep.surface.points, part, patches, seed=seed + 7 * n_round, device=device)
         if finer is part:
             break
@@ -780,6 +771,27 @@ def _unmeshed_pieces(surface: Surface, labels: np.ndarray, kept: np.ndarray, k: 
     out = np.zeros(k, bool)
     out[labels[m][~meshed[comp[m]]]] = True
     return out
+
+
+def _split_or_reseed(points: np.ndarray, part, patches: np.ndarray, *, seed: int, draw: int, device) -> tuple:
+    """``part`` with ``patches`` split in two (:func:`partition.refine`), or,
+    where none of them can be split, laid out anew from draw ``draw``
+    (:func:`partition.reseed`); and whether it was the latter."""
+    from .partition import refine, reseed
+
+    finer = refine(points, part, patches, seed=seed, device=device)
+    if finer is not part:
+        return finer, False
+    return reseed(points, part, patches, seed=seed + draw, device=device), True
+
+
+def _patches_round(part_labels: np.ndarray, labels: np.ndarray, bad: np.ndarray, edges: np.ndarray) -> np.ndarray:
+    """Partition patches round the (sub)patches ``bad (K',) bool`` of the
+    points' ``labels (n,)``, with their neighbours (:func:`_coarse_patches`);
+    an unlabelled point never makes its patch one of them."""
+    sub = labels.copy()
+    sub[sub < 0] = bad.size
+    return _coarse_patches(part_labels, sub, np.r_[~bad, True], edges)
 
 
 def _coarse_patches(part_labels: np.ndarray, sub_labels: np.ndarray, kept: np.ndarray, edges: np.ndarray) -> np.ndarray:
