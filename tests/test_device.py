@@ -74,6 +74,21 @@ def test_programs_and_kernels_are_built_once(cl_device):
     assert D.get_device(cl_device.info.name[:6]) is D.get_device(cl_device.info.name[:6])
 
 
+def test_builds_keep_their_logs_to_themselves(cl_device):
+    """A successful build prints nothing (PoCL without AVX-512 logs an ABI
+    warning for float16 lanes on every build); its log, if any, is kept."""
+    import warnings
+
+    fresh = D.Device(cl_device.info)  # nothing built or cached yet
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        fresh.kernel("assign", "assign_nearest", ("-DLANES=16",))
+        fresh.kernel("springs", "spring_step")
+    assert fresh.build_seconds > 0
+    assert set(fresh.build_logs) <= {"assign", "springs"}
+    assert all(isinstance(v, str) and v for v in fresh.build_logs.values())
+
+
 def test_bad_device_argument_type():
     with pytest.raises(TypeError, match="device must be"):
         D.get_device(3)

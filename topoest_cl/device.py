@@ -19,6 +19,7 @@ from __future__ import annotations
 import os
 import threading
 import time
+import warnings
 from dataclasses import dataclass
 from importlib import resources
 from typing import Any, Sequence
@@ -218,6 +219,8 @@ class Device:
         self._kernels: dict[tuple[str, tuple[str, ...], str], Any] = {}
         self._lock = threading.RLock()
         self.build_seconds = 0.0
+        #: non-empty build logs of successful builds, by kernel file
+        self.build_logs: dict[str, str] = {}
 
     def __repr__(self) -> str:
         return f"Device({self.info.label!r})"
@@ -240,7 +243,15 @@ class Device:
                 text = kernel_source(source)
                 t0 = time.perf_counter()
                 try:
-                    prog = cl.Program(self.context, text).build(options=list(opts))
+                    # a successful build's log goes to build_logs, not to the
+                    # user: PoCL on a CPU without AVX-512 warns there about
+                    # the float16 lanes' calling convention, on every build
+                    with warnings.catch_warnings():
+                        warnings.simplefilter("ignore", cl.CompilerWarning)
+                        prog = cl.Program(self.context, text).build(options=list(opts))
+                    log = prog.get_build_info(self._cl_device, cl.program_build_info.LOG).strip()
+                    if log:
+                        self.build_logs[source] = log
                 except cl.Error as exc:
                     raise RuntimeError(f"building kernels/{source}.cl on {self.info.label} failed: {exc}") from exc
                 self.build_seconds += time.perf_counter() - t0
