@@ -241,9 +241,18 @@ class SpringKernel:
         self.dev.run(self.kernel, "spring_step", self.items, *self.args(x_buf, nrm_buf, out_buf, c, gamma, m, dt))
 
 
+def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """``np.cross`` of ``(..., 3)`` arrays by components, bit for bit the
+    same: its axis handling cost more than the products on the local
+    passes' small arrays (17 x 3: 26 -> 10 us)."""
+    a0, a1, a2 = a[..., 0], a[..., 1], a[..., 2]
+    b0, b1, b2 = b[..., 0], b[..., 1], b[..., 2]
+    return np.stack([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0], axis=-1)
+
+
 def _face_normals(x: np.ndarray, f: np.ndarray) -> np.ndarray:
     p = np.take(x, f, axis=0)
-    return np.cross(p[:, 1] - p[:, 0], p[:, 2] - p[:, 0])
+    return _cross(p[:, 1] - p[:, 0], p[:, 2] - p[:, 0])
 
 
 def _against(fn: np.ndarray, f: np.ndarray, onrm: np.ndarray) -> np.ndarray:
@@ -843,6 +852,10 @@ SLIVER_RADII = (0.1, 0.2, 0.35)
 SLIVER_DIRECTIONS = 8
 
 
+# the ring's directions' cosines and sines, (SLIVER_DIRECTIONS, 2)
+_RING = np.array([[np.cos(t), np.sin(t)] for t in np.linspace(0.0, 2.0 * np.pi, SLIVER_DIRECTIONS, endpoint=False)])
+
+
 def _candidate_moves(x: np.ndarray, nrm: np.ndarray, ids: np.ndarray, indptr: np.ndarray, nbr: np.ndarray, h: np.ndarray, project) -> tuple[np.ndarray, np.ndarray]:
     """The local passes' candidate places for nodes ``ids`` ``(N,)``:
     fractions (:data:`SLIVER_MEAN_STEPS`) of the tangent step to their
@@ -851,14 +864,13 @@ def _candidate_moves(x: np.ndarray, nrm: np.ndarray, ids: np.ndarray, indptr: np
     plane of ``nrm (V, 3)``, projected by ``project`` -> positions and
     normals ``(C, N, 3)``, the normals on the side of the node's."""
     nn = nrm[ids]
-    t1 = np.cross(nn, np.where(np.abs(nn[:, :1]) < 0.9, [[1.0, 0.0, 0.0]], [[0.0, 1.0, 0.0]]))
+    t1 = _cross(nn, np.where(np.abs(nn[:, :1]) < 0.9, [[1.0, 0.0, 0.0]], [[0.0, 1.0, 0.0]]))
     t1 /= np.linalg.norm(t1, axis=1, keepdims=True)
-    t2 = np.cross(nn, t1)
+    t2 = _cross(nn, t1)
     step = _tangent_step(x, nrm, ids, indptr, nbr)
-    th = np.linspace(0.0, 2.0 * np.pi, SLIVER_DIRECTIONS, endpoint=False)
-    cand = [a * step for a in SLIVER_MEAN_STEPS]
-    cand += [r * h[:, None] * (np.cos(t) * t1 + np.sin(t) * t2) for r in SLIVER_RADII for t in th]
-    q = x[ids][None] + np.stack(cand)
+    cos, sin = _RING[:, 0, None, None], _RING[:, 1, None, None]
+    ring = (np.asarray(SLIVER_RADII)[:, None, None, None] * h[None, None, :, None]) * (cos * t1[None] + sin * t2[None])[None]
+    q = x[ids][None] + np.concatenate([np.asarray(SLIVER_MEAN_STEPS)[:, None, None] * step[None], ring.reshape(-1, *step.shape)])
     pq, nq = project(q.reshape(-1, 3))
     pq, nq = pq.reshape(q.shape), nq.reshape(q.shape)
     nq *= np.where((nq * nn[None]).sum(axis=2) < 0, -1.0, 1.0)[..., None]
@@ -1004,7 +1016,7 @@ def _relax_slivers(x, f, onrm, ref, indptr, nbr, on_border, project, target: flo
         nsum = np.broadcast_to(onrm[f[pf]], tri.shape).copy()
         nsum[:, rows, pc] = nq[:, owner]
         u, w = tri[..., 1, :] - tri[..., 0, :], tri[..., 2, :] - tri[..., 0, :]
-        fn = np.cross(u, w)
+        fn = _cross(u, w)
         score = _min_angles(tri)
         score[(((fn * ref[pf][None]).sum(axis=2) <= 0) & ~folded0[pf]) | ((fn * nsum.sum(axis=2)).sum(axis=2) <= 0)] = -1.0
         score = np.minimum.reduceat(score, start, axis=1)  # (C, N)
@@ -1194,7 +1206,7 @@ def _flatten_steep(x, f, nrm, ref, indptr, nbr, on_border, project, normal_at, n
         corner_n = np.broadcast_to(np.take(node_normals, f[pf], axis=0), tri.shape).copy()
         corner_n[:, rows, pc] = dq[:, owner]
         st = _steepness(tri, corner_n, dc.reshape(tri.shape[:2] + (3,)))
-        fn = np.cross(tri[..., 1, :] - tri[..., 0, :], tri[..., 2, :] - tri[..., 0, :])
+        fn = _cross(tri[..., 1, :] - tri[..., 0, :], tri[..., 2, :] - tri[..., 0, :])
         turned = ((np.minimum((fn * ref[pf][None]).sum(axis=2), (fn * start_n[pf][None]).sum(axis=2)) <= 0)) & ~flagged0[pf][None]
         # nor may a move turn a face against the data that was not (the
         # fandisk mesh at K = 91, seed 24271: a steep face at a crease, laid
