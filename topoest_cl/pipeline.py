@@ -587,7 +587,9 @@ def _reference_shape(prep: _Prepared, part, k: int, *, device, seed: int) -> tup
     fine = part
     for _ in range(doublings):
         fine = refine(surface.points, fine, np.arange(fine.k), seed=seed, device=device, max_iter=REF_LLOYD)
-    dual = _dual_stage(prep, fine, fine.k, {})[-1]
+    # (edge flips leave the shape as it is: 10^6 points, K = 10,000, 1.2 s
+    # of the reference's 14 at 40,000 patches)
+    dual = _dual_stage(prep, fine, fine.k, {}, flip_valence=False)[-1]
     shape = surface_shape(dual.faces) if len(dual.faces) else None
     if shape is None or shape[0] < 0:
         return None, time.perf_counter() - t0
@@ -812,11 +814,11 @@ def _coarse_patches(part_labels: np.ndarray, sub_labels: np.ndarray, kept: np.nd
     return np.flatnonzero(nb)
 
 
-def _dual_stage(prep: _Prepared, part, k: int, timings: dict[str, float]) -> tuple:
+def _dual_stage(prep: _Prepared, part, k: int, timings: dict[str, float], flip_valence: bool = True) -> tuple:
     """Subclusters, PAT and dual of a partition (stage times into
     ``timings``): the surface points' patches ``(n,)``, the subclustering's
     counts, the patch count, centroids ``(K', 3)``, adjacent pairs and their
-    support, and the dual."""
+    support, and the dual (``flip_valence``: see :func:`build_dual`)."""
     surface = prep.surface
     sp = surface.points
     t0 = time.perf_counter()
@@ -834,7 +836,8 @@ def _dual_stage(prep: _Prepared, part, k: int, timings: dict[str, float]) -> tup
     # the data (bunny mesh, K = 800: 4 of its 5 base holes kept, 2 before).
     # A point cloud's border test is not as sure (the rocker arm's rows of
     # samples give false border points): its holes are judged by their fill
-    dual = build_dual(cents, pnormals, pairs, sp, labels, tree=getattr(surface, "tree", None), border=surface.border if surface.is_mesh else None, strip_border=None if surface.is_mesh else surface.border)
+    dual = build_dual(cents, pnormals, pairs, sp, labels, tree=getattr(surface, "tree", None), border=surface.border if surface.is_mesh else None, strip_border=None if surface.is_mesh else surface.border,
+                      flip_valence=flip_valence)
     timings["polyhedron"] = time.perf_counter() - t0
     return labels, sub, kk, cents, pairs, support, dual
 
