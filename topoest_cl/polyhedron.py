@@ -288,6 +288,31 @@ GAP_EDGE = 0.45
 GAP_SPACING = 2.0
 
 
+class _SpacingTree:
+    """A ``cKDTree`` (``n``, ``data``, ``query``) that keeps each point's
+    spacing (:func:`_spacing`) once found: the hole probes ask for the same
+    points' again and again (10^6 points, K = 10,000: 2,298 holes judged)."""
+
+    def __init__(self, tree):
+        self.tree, self.n, self.data = tree, tree.n, tree.data
+        self.known = np.full(tree.n, -1.0)
+
+    def query(self, *args, **kwargs):
+        return self.tree.query(*args, **kwargs)
+
+
+def _spacing(tree, idx: np.ndarray) -> np.ndarray:
+    """Distance ``(m,)`` from points ``idx (m,)`` of ``tree`` to their 8th
+    nearest neighbour (the median of 16)."""
+    ks = min(17, tree.n)
+    if not isinstance(tree, _SpacingTree):
+        return tree.query(tree.data[idx], ks)[0][:, ks // 2]
+    ask = unique1d(idx[tree.known[idx] < 0])
+    if ask.size:
+        tree.known[ask] = tree.tree.query(tree.data[ask], ks)[0][:, ks // 2]
+    return tree.known[idx]
+
+
 def _probe_fill(
     tris: list[tuple[int, int, int]],
     loop: np.ndarray,
@@ -324,8 +349,7 @@ def _probe_fill(
     off = tree.data[idx] - cen[:, None, :]
     tang = off - np.einsum("ekj,ej->ek", off, pn)[..., None] * pn[:, None, :]
     gap = np.linalg.norm(tang, axis=2).min(axis=1)
-    ks = min(17, tree.n)
-    spacing = tree.query(tree.data[idx[:, 0]], ks)[0][:, ks // 2]
+    spacing = _spacing(tree, idx[:, 0])
     edge = np.linalg.norm(centroids[loop] - centroids[np.roll(loop, -1)], axis=1).mean()
     if strict:
         in_gap = gap > 1.5 * spacing
@@ -833,6 +857,7 @@ def build_dual(
 
     if tree is None or tree.n != len(points):
         tree = cKDTree(points)
+    tree = _SpacingTree(tree)
     k = centroids.shape[0]
     cand = umbrella_candidates(centroids, normals, pairs)
     tri = np.sort(cand, axis=1)
