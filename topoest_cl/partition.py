@@ -176,7 +176,8 @@ def candidate_tables(centroids: np.ndarray, candidates: int = LOCAL_CANDIDATES) 
     k, C = centroids.shape[0], int(candidates)
     tree = cKDTree(centroids)
     q = min(C + 1, k)
-    dd, nn = tree.query(centroids, q)
+    # (threads pay from a few thousand centroids: 10,000 x 17, 33 -> 19 ms)
+    dd, nn = tree.query(centroids, q, workers=-1 if k * q >= 20000 else 1)
     dd, nn = dd.reshape(k, -1), nn.reshape(k, -1)
     cand = np.full((k, C), -1, np.int32)
     cand[:, : min(C, q)] = nn[:, :C]
@@ -266,7 +267,9 @@ def _principal_axes(cl: _Cloud, labels: np.ndarray, c: np.ndarray, which: np.nda
     s = slot[labels]
     m = s >= 0
     ss = s[m]
-    xl = [cl.cols[d][m] - c[which[ss], d] for d in range(3)]
+    # (1-D gathers from contiguous columns: a third of the 2-D fancy index's time)
+    cw = c[which]
+    xl = [cl.cols[d][m] - np.take(np.ascontiguousarray(cw[:, d]), ss) for d in range(3)]
     cov = np.empty((which.size, 3, 3))
     for a in range(3):
         for b in range(a, 3):
@@ -321,7 +324,8 @@ def _split(
         # |x-a|^2 - |x-b|^2 = 2 x.(b-a) + |a|^2 - |b|^2, per split then gathered
         w = 2.0 * (cb - ca)
         const = (ca * ca).sum(axis=1) - (cb * cb).sum(axis=1)
-        diff = xs[0] * w[ss, 0] + xs[1] * w[ss, 1] + xs[2] * w[ss, 2] + const[ss]
+        wc = [np.ascontiguousarray(w[:, d]) for d in range(3)]
+        diff = xs[0] * np.take(wc[0], ss) + xs[1] * np.take(wc[1], ss) + xs[2] * np.take(wc[2], ss) + np.take(const, ss)
         sub = np.where(diff > 0, b_ids, a_ids)
         lab[idx] = sub
         cnt = np.bincount(sub, minlength=kn)
