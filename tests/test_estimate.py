@@ -865,3 +865,26 @@ def test_no_round_is_run_again_where_nothing_changes(monkeypatch):
     assert calls == [2521] and r.stats["fold_rounds"] == 0 and r.stats["faces_against"] > 0
     t = assert_cts(r, genus=0, components=None)
     assert t.boundary_loops >= 1
+
+
+@pytest.mark.parametrize("kind", ["scattered", "grid", "single"])
+def test_unique_rows_is_a_lexicographic_unique(kind):
+    """The distinct rows in lexicographic order and each row's distinct
+    row, as numpy's unique over rows gives them, with ties on the first
+    coordinate (a grid) and exact duplicates."""
+    from topoest_cl.pipeline import _unique_rows
+
+    rng = np.random.default_rng(7)
+    if kind == "scattered":
+        p = rng.normal(size=(2000, 3))
+        p = np.concatenate([p, p[::9], p[::13]])
+    elif kind == "grid":
+        g = np.stack(np.meshgrid(np.arange(6.0), np.arange(5.0), np.arange(4.0)), -1).reshape(-1, 3)
+        p = np.concatenate([g, g[::3]])
+    else:
+        p = np.array([[1.0, 2.0, 3.0]])
+    p = p[rng.permutation(len(p))]
+    rows, inverse = _unique_rows(p)
+    want, want_inv = np.unique(p, axis=0, return_inverse=True)
+    assert np.array_equal(rows, want) and np.array_equal(inverse, want_inv.reshape(-1))
+    assert np.array_equal(rows[inverse], p)

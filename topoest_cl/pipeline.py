@@ -999,8 +999,19 @@ def _border_band(surface: Surface, labels: np.ndarray, verts: np.ndarray, fan: n
 
 def _unique_rows(points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Distinct rows of ``(n, 3)`` (lexicographic order) and, per input row,
-    the index of its distinct row; a lexsort, much faster than unique(axis=0)."""
-    order = np.lexsort(points.T[::-1])
+    the index of its distinct row; a sort on the first coordinate, the rows
+    that share it then lexsorted (the same order as a lexsort of all rows,
+    which took 0.8 s of 10^6 points here, this 0.4; unique(axis=0) far more)."""
+    x = np.ascontiguousarray(points[:, 0])
+    order = np.argsort(x, kind="stable")
+    xs = x[order]
+    tie = np.r_[False, xs[1:] == xs[:-1]]
+    tie[:-1] |= tie[1:]
+    t = np.flatnonzero(tie)
+    if t.size:
+        # (stable, like the lexsort: equal rows keep their input order)
+        sub = order[t]
+        order[t] = sub[np.lexsort(points[sub].T[::-1])]
     srt = points[order]
     new = np.r_[True, (srt[1:] != srt[:-1]).any(axis=1)]
     ids = np.cumsum(new) - 1
