@@ -142,7 +142,7 @@ def test_spacing_tree_keeps_each_samples_spacing():
     the caching tree as by a plain search, and each point is searched once."""
     from scipy.spatial import cKDTree
 
-    from topoest_cl.polyhedron import _spacing, _SpacingTree
+    from topoest_cl.polyhedron import _SpacingTree
 
     rng = np.random.default_rng(3)
     pts = rng.normal(size=(500, 3))
@@ -150,11 +150,10 @@ def test_spacing_tree_keeps_each_samples_spacing():
     cached = _SpacingTree(plain)
     idx = rng.integers(0, 500, 200)
     want = plain.query(pts[idx], 17)[0][:, 8]
-    assert np.array_equal(_spacing(plain, idx), want)
-    assert np.array_equal(_spacing(cached, idx), want)
+    assert np.array_equal(cached.spacing(idx), want)
     assert (cached.known >= 0).sum() == np.unique(idx).size
     cached.tree = None  # a second ask for the same points needs no search
-    assert np.array_equal(_spacing(cached, idx[::-1]), want[::-1])
+    assert np.array_equal(cached.spacing(idx[::-1]), want[::-1])
     # a tree of fewer than 17 points: its farthest neighbour's middle, as before
     few = cKDTree(pts[:9])
-    assert np.array_equal(_spacing(_SpacingTree(few), np.arange(9)), few.query(pts[:9], 9)[0][:, 4])
+    assert np.array_equal(_SpacingTree(few).spacing(np.arange(9)), few.query(pts[:9], 9)[0][:, 4])

@@ -290,8 +290,8 @@ GAP_SPACING = 2.0
 
 class _SpacingTree:
     """A ``cKDTree`` (``n``, ``data``, ``query``) that keeps each point's
-    spacing (:func:`_spacing`) once found: the hole probes ask for the same
-    points' again and again (10^6 points, K = 10,000: 2,298 holes judged)."""
+    :meth:`spacing` once found: the hole probes ask for the same points'
+    again and again (10^6 points, K = 10,000: 2,298 holes judged)."""
 
     def __init__(self, tree):
         self.tree, self.n, self.data = tree, tree.n, tree.data
@@ -300,17 +300,14 @@ class _SpacingTree:
     def query(self, *args, **kwargs):
         return self.tree.query(*args, **kwargs)
 
-
-def _spacing(tree, idx: np.ndarray) -> np.ndarray:
-    """Distance ``(m,)`` from points ``idx (m,)`` of ``tree`` to their 8th
-    nearest neighbour (the median of 16)."""
-    ks = min(17, tree.n)
-    if not isinstance(tree, _SpacingTree):
-        return tree.query(tree.data[idx], ks)[0][:, ks // 2]
-    ask = unique1d(idx[tree.known[idx] < 0])
-    if ask.size:
-        tree.known[ask] = tree.tree.query(tree.data[ask], ks)[0][:, ks // 2]
-    return tree.known[idx]
+    def spacing(self, idx: np.ndarray) -> np.ndarray:
+        """Distance ``(m,)`` from points ``idx (m,)`` to their 8th nearest
+        neighbour (the median of 16)."""
+        ask = unique1d(idx[self.known[idx] < 0])
+        if ask.size:
+            ks = min(17, self.n)
+            self.known[ask] = self.tree.query(self.data[ask], ks)[0][:, ks // 2]
+        return self.known[idx]
 
 
 def _probe_fill(
@@ -349,7 +346,7 @@ def _probe_fill(
     off = tree.data[idx] - cen[:, None, :]
     tang = off - np.einsum("ekj,ej->ek", off, pn)[..., None] * pn[:, None, :]
     gap = np.linalg.norm(tang, axis=2).min(axis=1)
-    spacing = _spacing(tree, idx[:, 0])
+    spacing = tree.spacing(idx[:, 0])
     edge = np.linalg.norm(centroids[loop] - centroids[np.roll(loop, -1)], axis=1).mean()
     if strict:
         in_gap = gap > 1.5 * spacing
