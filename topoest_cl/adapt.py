@@ -1092,10 +1092,7 @@ def _cosines(fn: np.ndarray, dn: np.ndarray) -> np.ndarray:
 
 def _unit_normals(tri: np.ndarray) -> np.ndarray:
     """Unit normals ``(..., 3)`` of triangles ``tri (..., 3, 3)``."""
-    u, w = tri[..., 1, :] - tri[..., 0, :], tri[..., 2, :] - tri[..., 0, :]
-    # by components: np.cross's axis handling cost more than the products here
-    fn = np.stack([u[..., 1] * w[..., 2] - u[..., 2] * w[..., 1], u[..., 2] * w[..., 0] - u[..., 0] * w[..., 2],
-                   u[..., 0] * w[..., 1] - u[..., 1] * w[..., 0]], axis=-1)
+    fn = _cross(tri[..., 1, :] - tri[..., 0, :], tri[..., 2, :] - tri[..., 0, :])
     return fn / np.maximum(np.sqrt((fn * fn).sum(axis=-1, keepdims=True)), 1e-300)
 
 
