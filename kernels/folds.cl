@@ -7,12 +7,49 @@
 // A step that leaves a triangle's quality Q = 2 sqrt(3) |n| / sum l^2 below
 // q_min and lower than before it (x_prev) counts as a fold too: it is
 // collapsing, and a collapsed triangle has no normal to check.
+//
+// flags[slot_out] = 1 where any triangle folds (every writer writes the same
+// value): the next undo round and re-check read it on the device, and the
+// host reads a batch's flags once at its end.
 
 inline float tri_quality(const float3 a, const float3 b, const float3 c)
 {
     const float3 u = b - a, w = c - a, z = c - b;
     const float l2 = dot(u, u) + dot(w, w) + dot(z, z);
     return l2 > 0.0f ? 3.4641016f * length(cross(u, w)) / l2 : 0.0f;
+}
+
+inline void check_face(const int j0,
+                       __global const float4 *restrict x,
+                       __global const float4 *restrict x_prev,
+                       const float q_min,
+                       __global const float4 *restrict nrm,
+                       __global const int *restrict faces,
+                       __global const float4 *restrict ref,
+                       __global const uchar *restrict was,
+                       const int t,
+                       __global uchar *restrict fold,
+                       __global uchar *restrict against,
+                       __global int *restrict flags,
+                       const int slot_out)
+{
+    // (straight-line code with the padded work-items computing face t - 1,
+    // as in project.cl, ran 1.7x slower here: bunny points, K = 1,500)
+    if (j0 >= t)
+        return;
+    const int j = j0;
+    const int a = faces[3 * j], b = faces[3 * j + 1], c = faces[3 * j + 2];
+    const float3 xa = x[a].xyz;
+    const float3 fn = cross(x[b].xyz - xa, x[c].xyz - xa);
+    const float3 s = nrm[a].xyz + nrm[b].xyz + nrm[c].xyz;
+    const uchar ag = dot(fn, s) <= 0.0f;
+    against[j] = ag;
+    const float q = tri_quality(xa, x[b].xyz, x[c].xyz);
+    const uchar collapse = q < q_min && q < tri_quality(x_prev[a].xyz, x_prev[b].xyz, x_prev[c].xyz);
+    const uchar fd = (dot(fn, ref[j].xyz) <= 0.0f) || (ag && !was[j]) || collapse;
+    fold[j] = fd;
+    if (fd)
+        flags[slot_out] = 1;
 }
 
 __kernel void fold_check(__global const float4 *restrict x,
@@ -24,27 +61,53 @@ __kernel void fold_check(__global const float4 *restrict x,
                          __global const uchar *restrict was,
                          const int t,
                          __global uchar *restrict fold,
-                         __global uchar *restrict against)
+                         __global uchar *restrict against,
+                         __global int *restrict flags,
+                         const int slot_out)
+{
+    check_face(get_global_id(0), x, x_prev, q_min, nrm, faces, ref, was, t, fold, against, flags, slot_out);
+}
+
+// The check again after an undo round, only where the check before it
+// (flag slot_in) found a fold, and only for the triangles with a node the
+// step stopped (stopped[offset + node]): the others kept their nodes, and
+// fold and against hold this check's result for them already.
+
+__kernel void fold_recheck(__global const float4 *restrict x,
+                           __global const float4 *restrict x_prev,
+                           const float q_min,
+                           __global const float4 *restrict nrm,
+                           __global const int *restrict faces,
+                           __global const float4 *restrict ref,
+                           __global const uchar *restrict was,
+                           const int t,
+                           __global uchar *restrict fold,
+                           __global uchar *restrict against,
+                           __global int *restrict flags,
+                           __global const uchar *restrict stopped,
+                           const int offset,
+                           const int slot_in,
+                           const int slot_out)
 {
     const int j = get_global_id(0);
-    if (j >= t)
+    if (j >= t || !flags[slot_in])
         return;
-    const int a = faces[3 * j], b = faces[3 * j + 1], c = faces[3 * j + 2];
-    const float3 xa = x[a].xyz;
-    const float3 fn = cross(x[b].xyz - xa, x[c].xyz - xa);
-    const float3 s = nrm[a].xyz + nrm[b].xyz + nrm[c].xyz;
-    const uchar ag = dot(fn, s) <= 0.0f;
-    against[j] = ag;
-    const float q = tri_quality(xa, x[b].xyz, x[c].xyz);
-    const uchar collapse = q < q_min && q < tri_quality(x_prev[a].xyz, x_prev[b].xyz, x_prev[c].xyz);
-    fold[j] = (dot(fn, ref[j].xyz) <= 0.0f) || (ag && !was[j]) || collapse;
+    __global const uchar *st = stopped + offset;
+    if (!(st[faces[3 * j]] | st[faces[3 * j + 1]] | st[faces[3 * j + 2]])) {
+        // (the undo stops every node of a folded triangle: kept for safety)
+        if (fold[j])
+            flags[slot_out] = 1;
+        return;
+    }
+    check_face(j, x, x_prev, q_min, nrm, faces, ref, was, t, fold, against, flags, slot_out);
 }
 
 // Undo the step for every node of a folded triangle: one work-item per node,
 // a gather over the node's triangles (CSR vf_ptr / vf_idx, no atomics).  The
 // node goes back to its position and normal before the step, its velocity
 // and its move in this step to zero, and it is marked stopped (both at
-// offset + i: one slot of n per step).
+// offset + i: one slot of n per step).  Nothing to do where the check's
+// flag (flags[slot]) says no triangle folds.
 
 __kernel void revert_nodes(__global const int *restrict vf_ptr,
                            __global const int *restrict vf_idx,
@@ -57,10 +120,12 @@ __kernel void revert_nodes(__global const int *restrict vf_ptr,
                            __global float4 *restrict v,
                            __global uchar *restrict stopped,
                            __global float *restrict disp,
+                           __global const int *restrict flags,
+                           const int slot,
                            const int offset)
 {
     const int i = get_global_id(0);
-    if (i >= n)
+    if (i >= n || !flags[slot])
         return;
     const int end = vf_ptr[i + 1];
     for (int p = vf_ptr[i]; p < end; ++p) {
@@ -73,14 +138,4 @@ __kernel void revert_nodes(__global const int *restrict vf_ptr,
             return;
         }
     }
-}
-
-// Whether any triangle folds, for a step whose flags the host reads later:
-// flags[slot] = 1 if any fold[j] (all writers write the same value).
-
-__kernel void fold_any(__global const uchar *restrict fold, const int t, __global int *restrict flags, const int slot)
-{
-    const int j = get_global_id(0);
-    if (j < t && fold[j])
-        flags[slot] = 1;
 }

@@ -278,21 +278,22 @@ def test_fold_kernels_match_numpy_reference(cl_device, fan_mesh):
     foldb, agb = cl_device.empty(t), cl_device.empty(t)
     ls = cl_device.local_size("fold_check")
     x0b = cl_device.to_device(SpringKernel._f4(x0))
-    cl_device.run(fk, "fold_check", -(-t // ls) * ls, xb, x0b, np.float32(Q_MIN), nb, fb, refb, wasb, np.int32(t), foldb, agb)
+    # the check's "any fold" flag: set in its own slot only
+    flags = cl_device.to_device(np.zeros(6, np.int32))
+    cl_device.run(fk, "fold_check", -(-t // ls) * ls, xb, x0b, np.float32(Q_MIN), nb, fb, refb, wasb, np.int32(t), foldb, agb, flags, np.int32(2))
     fold_k = cl_device.read(foldb, np.empty(t, np.uint8)).astype(bool)
     ag_k = cl_device.read(agb, np.empty(t, np.uint8)).astype(bool)
     np.testing.assert_array_equal(fold_k, fold_r)
     np.testing.assert_array_equal(ag_k, against_r)
-    # the step's "any fold" flag (batched steps): set in its own slot only,
-    # and not at all where no face folds
-    ak = cl_device.kernel("folds", "fold_any")
-    la = cl_device.local_size("fold_any")
-    flags = cl_device.empty(16)
-    cl_device.write(flags, np.zeros(4, np.int32))
-    cl_device.run(ak, "fold_any", -(-t // la) * la, foldb, np.int32(t), flags, np.int32(2))
-    cl_device.run(ak, "fold_any", -(-t // la) * la, cl_device.to_device(np.zeros(t, np.uint8)), np.int32(t), flags, np.int32(3))
-    np.testing.assert_array_equal(cl_device.read(flags, np.empty(4, np.int32)), [0, 0, int(fold_r.any()), 0])
-    # undo: every node of a folded face goes back, with zero velocity and move
+    np.testing.assert_array_equal(cl_device.read(flags, np.empty(6, np.int32)), [0, 0, 1, 0, 0, 0])
+    # and not at all where no face folds (every position as before the step)
+    assert not fold_check_reference(v, v, f, ref, np.zeros(len(f), bool), v)[0].any()
+    vb = cl_device.to_device(SpringKernel._f4(v))
+    cl_device.run(fk, "fold_check", -(-t // ls) * ls, vb, vb, np.float32(Q_MIN), vb, fb, refb,
+                  cl_device.to_device(np.zeros(t, np.uint8)), np.int32(t), cl_device.empty(t), cl_device.empty(t), flags, np.int32(3))
+    assert cl_device.read(flags, np.empty(6, np.int32))[3] == 0
+    # undo: every node of a folded face goes back, with zero velocity and
+    # move; nothing moves where the flag it is given is not set
     order = np.argsort(f.reshape(-1), kind="stable")
     ptr = np.r_[0, np.cumsum(np.bincount(f.reshape(-1), minlength=n))]
     x_prev = v.copy()
@@ -305,9 +306,11 @@ def test_fold_kernels_match_numpy_reference(cl_device, fan_mesh):
     cl_device.write(stopb, np.zeros(2 * n, np.uint8))
     cl_device.write(dispb, np.ones(2 * n, np.float32))
     lr = cl_device.local_size("revert_nodes")
-    cl_device.run(rk, "revert_nodes", -(-n // lr) * lr, cl_device.to_device(ptr.astype(np.int32)),
-                  cl_device.to_device((order // 3).astype(np.int32)), foldb, cl_device.to_device(SpringKernel._f4(x_prev)),
-                  cl_device.to_device(SpringKernel._f4(v)), np.int32(n), xnb, nnb, vel, stopb, dispb, np.int32(n))
+    vf = (cl_device.to_device(ptr.astype(np.int32)), cl_device.to_device((order // 3).astype(np.int32)), foldb)
+    prev = (cl_device.to_device(SpringKernel._f4(x_prev)), cl_device.to_device(SpringKernel._f4(v)), np.int32(n), xnb, nnb, vel, stopb, dispb, flags)
+    cl_device.run(rk, "revert_nodes", -(-n // lr) * lr, *vf, *prev, np.int32(3), np.int32(n))
+    assert not cl_device.read(stopb, np.empty(2 * n, np.uint8)).any()
+    cl_device.run(rk, "revert_nodes", -(-n // lr) * lr, *vf, *prev, np.int32(2), np.int32(n))
     bad = np.zeros(n, bool)
     bad[f[fold_r].reshape(-1)] = True
     xk = cl_device.read(xnb, np.empty((n, 4), np.float32))[:, :3]
@@ -320,6 +323,23 @@ def test_fold_kernels_match_numpy_reference(cl_device, fan_mesh):
     assert (vk[bad] == 0).all() and (vk[~bad] == 1).all()
     dk = cl_device.read(dispb, np.empty(2 * n, np.float32))
     assert (dk[n:][bad] == 0).all() and (dk[n:][~bad] == 1).all() and (dk[:n] == 1).all()
+    # the re-check after the undo: as a full check of the undone positions,
+    # with a flag of its own where a fold is left; nothing where the flag
+    # before it is not set
+    xu = x.copy()
+    xu[bad] = x_prev[bad]
+    fold_u, against_u = fold_check_reference(xu, np.where(bad[:, None], v, nrm), f, ref, was, x0)
+    assert not np.array_equal(fold_u, fold_r)
+    rc = cl_device.kernel("folds", "fold_recheck")
+    agb2 = cl_device.to_device(ag_k.astype(np.uint8))
+    cl_device.run(rc, "fold_recheck", -(-t // ls) * ls, xnb, x0b, np.float32(Q_MIN), nnb, fb, refb, wasb, np.int32(t), foldb, agb2, flags,
+                  stopb, np.int32(n), np.int32(3), np.int32(4))
+    np.testing.assert_array_equal(cl_device.read(foldb, np.empty(t, np.uint8)).astype(bool), fold_r)
+    cl_device.run(rc, "fold_recheck", -(-t // ls) * ls, xnb, x0b, np.float32(Q_MIN), nnb, fb, refb, wasb, np.int32(t), foldb, agb2, flags,
+                  stopb, np.int32(n), np.int32(2), np.int32(4))
+    np.testing.assert_array_equal(cl_device.read(foldb, np.empty(t, np.uint8)).astype(bool), fold_u)
+    np.testing.assert_array_equal(cl_device.read(agb2, np.empty(t, np.uint8)).astype(bool), against_u)
+    assert cl_device.read(flags, np.empty(6, np.int32))[4] == int(fold_u.any())
 
 
 def test_sliver_pass_lifts_the_smallest_angles(bunny_points):

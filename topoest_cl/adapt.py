@@ -571,7 +571,9 @@ class _DeviceSteps:
     step, re-projection (``kernels/project.cl``), fold check and undo
     (``kernels/folds.cl``) run as kernels back to back.  Steps run in
     batches between the host's reads (:meth:`step_batched`: two undo rounds
-    and a flag per step, read at the batch's end), so the device never waits
+    and a fold flag per check, the last read at the batch's end; an undo
+    round and its re-check do nothing where the check before found no fold,
+    and re-check only the triangles of stopped nodes), so the device never waits
     for the host within a batch; a batch with a fold left over runs again
     step by step (:meth:`step`: the host reads one byte per face per step,
     undoes until clean and, if a fold survives 8 undo rounds, undoes the
@@ -643,42 +645,59 @@ class _DeviceSteps:
             self.slot_faces = dev.to_device(np.asarray(slot_faces, np.int32))
             ls_s = dev.local_size("rest_lengths")
             self.items_s = -(-self.slots // ls_s) * ls_s
-        self.anyb = dev.empty(4 * max(self.iterations, 1))
-        dev.write(self.anyb, np.zeros(max(self.iterations, 1), np.int32))
+        # fold flags: one per check of a batched step (its first check and
+        # the re-check after each undo round), then one always set (the undo
+        # rounds of unbatched steps, whose checks the host reads) and one the
+        # unbatched checks write
+        self._per_step = self.batch_rounds + 1
+        self._scratch = self._per_step * self.iterations
+        flags = np.zeros(self._scratch + 2, np.int32)
+        flags[self._scratch] = 1
+        self.anyb = dev.to_device(flags)
         self._snap: list | None = None
         self._snap_cur = 0
 
+    def _spec(self, which: str, a: int) -> tuple:
+        """Kernel file, kernel and arguments of launch ``which`` from parity ``a``."""
+        b = 1 - a
+        if which == "spring":
+            return "springs", "spring_step", self.spring.args(self.xb[a], self.nb[a], self.xs, *self._spring_params)
+        if which == "proj" and self.mesh:
+            return "project_mesh", "project_mesh_nodes", (self.xs, self.hint, *self.mesh_bufs, self.xb[a], self.nb[a],
+                                                          self.fixed, np.int32(self.n), self.xb[b], self.nb[b], self.dispb, np.int32(0))
+        if which == "proj":
+            return "project", "project_nodes", (self.xs, self.fit, self.xb[a], self.nb[a], self.fixed,
+                                                np.int32(self.n), self.xb[b], self.nb[b], self.dispb, np.int32(0))
+        if which == "fold":
+            return "folds", "fold_check", (self.xb[b], self.xb[a], np.float32(Q_MIN), self.nb[b], self.faces, self.ref,
+                                           self.wb[a], np.int32(self.t), self.foldb, self.wb[b], self.anyb, np.int32(self._scratch + 1))
+        if which == "recheck":
+            return "folds", "fold_recheck", (self.xb[b], self.xb[a], np.float32(Q_MIN), self.nb[b], self.faces, self.ref, self.wb[a],
+                                             np.int32(self.t), self.foldb, self.wb[b], self.anyb, self.stopb, np.int32(0), np.int32(0), np.int32(0))
+        if which == "rest":
+            return "rest", "rest_lengths", (self.xb[a], self.faces, self.slot_faces, np.int32(self.slots), self.spring.rest)
+        return "folds", "revert_nodes", (self.vf_ptr, self.vf_idx, self.foldb, self.xb[a], self.nb[a], np.int32(self.n), self.xb[b],
+                                         self.nb[b], self.spring.v, self.stopb, self.dispb, self.anyb, np.int32(self._scratch), np.int32(0))
+
     def _kernel(self, which: str, a: int):
-        k = self._bound.get((which, a))
-        if k is None:
-            dev, b = self.dev, 1 - a
-            if which == "spring":
-                k = dev.bound("springs", "spring_step", *self.spring.args(self.xb[a], self.nb[a], self.xs, *self._spring_params))
-            elif which == "proj" and self.mesh:
-                k = dev.bound("project_mesh", "project_mesh_nodes", self.xs, self.hint, *self.mesh_bufs, self.xb[a], self.nb[a],
-                              self.fixed, np.int32(self.n), self.xb[b], self.nb[b], self.dispb, np.int32(0))
-            elif which == "proj":
-                k = dev.bound("project", "project_nodes", self.xs, self.fit, self.xb[a], self.nb[a], self.fixed,
-                              np.int32(self.n), self.xb[b], self.nb[b], self.dispb, np.int32(0))
-            elif which == "fold":
-                k = dev.bound("folds", "fold_check", self.xb[b], self.xb[a], np.float32(Q_MIN), self.nb[b], self.faces, self.ref,
-                              self.wb[a], np.int32(self.t), self.foldb, self.wb[b])
-            elif which == "rest":
-                k = dev.bound("rest", "rest_lengths", self.xb[a], self.faces, self.slot_faces, np.int32(self.slots), self.spring.rest)
-            elif which == "any":
-                k = dev.bound("folds", "fold_any", self.foldb, np.int32(self.t), self.anyb, np.int32(0))
-            else:
-                k = dev.bound("folds", "revert_nodes", self.vf_ptr, self.vf_idx, self.foldb, self.xb[a], self.nb[a],
-                              np.int32(self.n), self.xb[b], self.nb[b], self.spring.v, self.stopb, self.dispb, np.int32(0))
-            self._bound[(which, a)] = k
-        return k
+        got = self._bound.get((which, a))
+        if got is None:
+            source, name, args = self._spec(which, a)
+            got = self._bound[(which, a)] = (self.dev.bound(source, name, *args), source, name)
+        return got[0]
+
+    def _release(self, which: str | None = None) -> None:
+        """Hand the bound kernels (of launch ``which``; None: all) back to the device."""
+        for key in [key for key in self._bound if which is None or key[0] == which]:
+            k, source, name = self._bound.pop(key)
+            self.dev.release(source, name, k)
 
     def spring_step(self, c: float, gamma: float, m: float, dt: float) -> None:
         """The spring step from the accepted positions into ``xs``."""
         params = (c, gamma, m, dt)
         if self._spring_params != params:
             self._spring_params = params
-            self._bound = {key: k for key, k in self._bound.items() if key[0] != "spring"}
+            self._release("spring")
         self.dev.launch(self._kernel("spring", self.cur), "spring_step", self.spring.items)
 
     def _get(self, buf) -> np.ndarray:
@@ -702,13 +721,19 @@ class _DeviceSteps:
 
     def _check_and_undo(self, a: int, b: int, off: int, read: bool) -> bool:
         dev = self.dev
-        dev.launch(self._kernel("fold", a), "fold_check", self.items_f)
+        fk = self._kernel("fold", a)
+        fk.set_arg(fk.num_args - 1, np.int32(self._scratch + 1))
+        dev.launch(fk, "fold_check", self.items_f)
         if read and not dev.read(self.foldb, self._fold).any():
             return False
-        rk = self._kernel("revert", a)
-        rk.set_arg(rk.num_args - 1, np.int32(off))
-        dev.launch(rk, "revert_nodes", self.items_r)
+        self._revert(a, self._scratch, off)
         return True
+
+    def _revert(self, a: int, slot: int, off: int) -> None:
+        rk = self._kernel("revert", a)
+        rk.set_arg(rk.num_args - 2, np.int32(slot))
+        rk.set_arg(rk.num_args - 1, np.int32(off))
+        self.dev.launch(rk, "revert_nodes", self.items_r)
 
     #: undo rounds per step in a batch, run without a read (bunny points,
     #: K = 100: with 1 a fold was left after it in 48 of 50 steps, with 2 in
@@ -746,8 +771,8 @@ class _DeviceSteps:
 
     def leftover(self, it0: int, it1: int) -> bool:
         """Whether a fold was left after any batched step ``it0 .. it1 - 1``."""
-        flags = self.dev.read(self.anyb, np.empty(max(self.iterations, 1), np.int32))
-        return bool(flags[it0:it1].any())
+        flags = self.dev.read(self.anyb, np.empty(self._scratch + 2, np.int32))
+        return bool(flags[self._per_step * it0 + self.batch_rounds:self._per_step * it1:self._per_step].any())
 
     def step_batched(self, it: int) -> None:
         """As :meth:`step` on the device, with :attr:`batch_rounds` undo rounds
@@ -757,12 +782,19 @@ class _DeviceSteps:
         pk = self._kernel("proj", a)
         pk.set_arg(pk.num_args - 1, np.int32(off))
         self.dev.launch(pk, self._proj_name, self.items_p)
-        for _ in range(self.batch_rounds):
-            self._check_and_undo(a, b, off, read=False)
-        self.dev.launch(self._kernel("fold", a), "fold_check", self.items_f)
-        ak = self._kernel("any", a)
-        ak.set_arg(ak.num_args - 1, np.int32(it))
-        self.dev.launch(ak, "fold_any", self.items_f)
+        # the check, then undo rounds and re-checks that do nothing on the
+        # device where the check before found no fold (most steps)
+        slot = self._per_step * it
+        fk = self._kernel("fold", a)
+        fk.set_arg(fk.num_args - 1, np.int32(slot))
+        self.dev.launch(fk, "fold_check", self.items_f)
+        rc = self._kernel("recheck", a)
+        rc.set_arg(rc.num_args - 3, np.int32(off))
+        for r in range(self.batch_rounds):
+            self._revert(a, slot + r, off)
+            rc.set_arg(rc.num_args - 2, np.int32(slot + r))
+            rc.set_arg(rc.num_args - 1, np.int32(slot + r + 1))
+            self.dev.launch(rc, "fold_recheck", self.items_f)
         self.cur = b
 
     def step(self, it: int, f, ref, host_projection=None) -> None:
@@ -814,6 +846,7 @@ class _DeviceSteps:
         stop = np.empty(self.n * self.iterations, np.uint8)
         self.dev.read(self.dispb, disp)
         self.dev.read(self.stopb, stop)
+        self._release()
         return self.positions(), disp.reshape(self.iterations, self.n).max(axis=1).astype(np.float64), int(stop.sum())
 
 

@@ -62,8 +62,8 @@ LOCAL_SIZE = {
     ("fold_check", "gpu"): 64,
     ("revert_nodes", "cpu"): 64,
     ("revert_nodes", "gpu"): 64,
-    ("fold_any", "cpu"): 64,
-    ("fold_any", "gpu"): 64,
+    ("fold_recheck", "cpu"): 64,
+    ("fold_recheck", "gpu"): 64,
     ("rest_lengths", "cpu"): 64,
     ("rest_lengths", "gpu"): 64,
     ("sheet_variation", "cpu"): 64,
@@ -217,6 +217,8 @@ class Device:
         self.queue = cl.CommandQueue(self.context)
         self._programs: dict[tuple[str, tuple[str, ...]], Any] = {}
         self._kernels: dict[tuple[str, tuple[str, ...], str], Any] = {}
+        # kernel instances handed back by :meth:`release`, for :meth:`bound`
+        self._free: dict[tuple[str, tuple[str, ...], str], list] = {}
         self._lock = threading.RLock()
         self.build_seconds = 0.0
         #: non-empty build logs of successful builds, by kernel file
@@ -263,11 +265,28 @@ class Device:
     def bound(self, source: str, name: str, *args: Any, options: Sequence[str] = ()) -> Any:
         """A kernel instance of its own with ``args`` set once, for
         :meth:`launch` in a loop: setting a dozen arguments per launch cost
-        66-84 us here, an enqueue with them set 3 us."""
+        66-84 us here, an enqueue with them set 3 us.  An instance handed
+        back by :meth:`release` is used again: making one costs 0.37 ms here
+        (pyopencl looks its argument setter up in its disk cache), 4 ms an
+        adaptation of the bunny at K = 1,500."""
         self.kernel(source, name, options)  # built and cached
-        k = cl.Kernel(self._programs[(source, tuple(options))], name)
-        k.set_args(*args)
+        key = (source, tuple(options), name)
+        with self._lock:
+            free = self._free.get(key)
+            k = free.pop() if free else None
+        if k is None:
+            k = cl.Kernel(self._programs[(source, tuple(options))], name)
+        if len(args) != k.num_args:
+            raise TypeError(f"{name} takes {k.num_args} arguments, got {len(args)}")
+        for i, a in enumerate(args):
+            k.set_arg(i, a)
         return k
+
+    def release(self, source: str, name: str, kernel: Any, options: Sequence[str] = ()) -> None:
+        """Hand a :meth:`bound` instance back once its launches are queued
+        (the arguments of a queued launch are its own)."""
+        with self._lock:
+            self._free.setdefault((source, tuple(options), name), []).append(kernel)
 
     def launch(self, kernel: Any, name: str, work_items: int) -> None:
         """Launch a :meth:`bound` kernel over ``work_items`` (a multiple of its local size)."""
