@@ -726,6 +726,38 @@ def test_a_mesh_of_the_reference_shape_is_left_as_it_is():
     assert (r800.stats["reference_genus"], r800.stats["shape_rounds"]) == (-1, 0)
 
 
+def test_the_reference_doubles_once_past_its_patch_cap(monkeypatch):
+    """The reference's patches double twice, once where 4 K would be over
+    :data:`REF_MAX_PATCHES` (or have too few points each): counted by the
+    splits it asks for, at a cap lowered to the rocker arm's scale."""
+    import importlib
+
+    import topoest_cl.pipeline as P
+
+    part_mod = importlib.import_module("topoest_cl.partition")
+    v = io.read_points(data_file("rocker-arm.obj"))
+    prep = P._prepare(v, [50])
+    part = part_mod.partition(prep.surface.points, 50)
+    sizes = []
+    real = part_mod.refine
+
+    def counting(points, p, patches, **kw):
+        sizes.append(p.k)
+        return real(points, p, patches, **kw)
+
+    monkeypatch.setattr(part_mod, "refine", counting)
+    assert P._reference_shape(prep, part, 50, device=None, seed=0)[0] == (1, True)
+    assert sizes == [50, 100]
+    sizes.clear()
+    monkeypatch.setattr(P, "REF_MAX_PATCHES", 199)
+    assert P._reference_shape(prep, part, 50, device=None, seed=0)[0] is not None
+    assert sizes == [50]
+    sizes.clear()
+    monkeypatch.setattr(P, "REF_MAX_PATCHES", 200)
+    P._reference_shape(prep, part, 50, device=None, seed=0)
+    assert sizes == [50, 100]
+
+
 def test_shape_rounds_give_up_on_an_unreachable_reference(monkeypatch):
     """A reference the refinement cannot meet (here a false genus 2 for the
     rocker arm) costs :data:`SHAPE_ROUNDS` rounds and leaves the first mesh."""

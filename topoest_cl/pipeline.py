@@ -561,6 +561,12 @@ FILL_MIN_SHARE = 0.03
 REF_DOUBLINGS = 2
 REF_LLOYD = 3
 REF_POINTS_PER_PATCH = 25
+#: ... and once where 4 ``k`` would be over this many patches: 2 ``k`` is
+#: then finer than any handle a mesh of ``k`` patches can keep, and the
+#: reference's time grows with its patches (rocker arm, 10^6 points, K =
+#: 10,000, seeds 1-3: the same shape, genus 1 and closed, in 3.9-5.8 s
+#: against 9.6-14.2 s at 40,000 patches)
+REF_MAX_PATCHES = 20_000
 
 
 def _reference_shape(prep: _Prepared, part, k: int, *, device, seed: int) -> tuple[tuple[int, bool] | None, float]:
@@ -570,7 +576,8 @@ def _reference_shape(prep: _Prepared, part, k: int, *, device, seed: int) -> tup
     as wide keeps handles and thin parts that large ones lose: the rocker arm
     points, genus 1 so at K = 50-70 and every one of 10 seeds, where K
     itself lost it at 5 of 30), once where 4 ``k`` patches would have under
-    :data:`REF_POINTS_PER_PATCH` points; None where 2 ``k`` would too."""
+    :data:`REF_POINTS_PER_PATCH` points or be over :data:`REF_MAX_PATCHES`;
+    None where 2 ``k`` would have too few points."""
     from .partition import refine
 
     t0 = time.perf_counter()
@@ -581,7 +588,8 @@ def _reference_shape(prep: _Prepared, part, k: int, *, device, seed: int) -> tup
             return None, time.perf_counter() - t0
         return (shape[0], shape[1] == 0), time.perf_counter() - t0
     n = surface.points.shape[0]
-    doublings = next((d for d in range(REF_DOUBLINGS, 0, -1) if (2**d) * part.k * REF_POINTS_PER_PATCH <= n), 0)
+    doublings = next((d for d in range(REF_DOUBLINGS, 0, -1)
+                      if (2**d) * part.k * REF_POINTS_PER_PATCH <= n and (d == 1 or (2**d) * part.k <= REF_MAX_PATCHES)), 0)
     if not doublings:
         return None, time.perf_counter() - t0
     fine = part
