@@ -767,6 +767,51 @@ def test_min_angles_match_the_corner_angles():
     assert _min_angles(p.reshape(5, 100, 3, 3)).shape == (5, 100)
 
 
+def test_steep_below_matches_the_steepness():
+    """The steep pass's test on its candidates is :func:`_steepness` under
+    the bound, with the centroids' normals looked up only where two
+    corners are under it; zero data normals (unknown) included."""
+    from topoest_cl.adapt import _steep_below, _steepness
+
+    rng = np.random.default_rng(5)
+    tri = rng.normal(size=(6, 200, 3, 3))
+    base = rng.normal(size=3)
+    cn = base + 1.2 * rng.normal(size=tri.shape)
+    cn /= np.linalg.norm(cn, axis=-1, keepdims=True)
+    cn[0, :20, 1] = 0.0
+    field = rng.normal(size=3)
+    asked = []
+
+    def normal_at(q):
+        asked.append(len(q))
+        n = np.cos(q @ field)[:, None] * base + np.sin(q @ field)[:, None] * field
+        return n / np.linalg.norm(n, axis=1, keepdims=True)
+
+    for c in (-0.3, 0.1, 0.5):
+        asked.clear()
+        got = _steep_below(tri, cn, normal_at, c)
+        assert got.shape == tri.shape[:2] and 0 < asked[0] < got.size
+        want = _steepness(tri, cn, normal_at(tri.reshape(-1, 3, 3).mean(axis=1)).reshape(tri.shape[:2] + (3,))) < c
+        np.testing.assert_array_equal(got, want)
+        assert 0 < got.sum() < got.size
+
+
+def test_corner_angles_match_the_report():
+    """The steep pass's corner angles (one cross product for all three
+    corners) are the report's, in its corner order, for a batch shape."""
+    from topoest_cl.adapt import _corner_angles
+    from topoest_cl.report import triangle_angles
+
+    rng = np.random.default_rng(4)
+    p = rng.normal(size=(400, 3, 3))
+    p[:40, 2] = p[:40, 0] + 1e-3 * rng.normal(size=(40, 3))  # slivers
+    v = p.reshape(-1, 3)
+    f = np.arange(len(v)).reshape(-1, 3)
+    got = np.stack(_corner_angles(p.reshape(4, 100, 3, 3)), axis=-1).reshape(-1, 3)
+    np.testing.assert_allclose(got, triangle_angles(v, f), atol=1e-9)
+    np.testing.assert_allclose(got.sum(axis=1), 180.0, atol=1e-9)
+
+
 def test_steep_pass_leaves_a_smooth_surface_alone(fan_mesh):
     """On a sphere no face stands steeply: the pass moves nothing and the
     result is the one without it, bit for bit."""

@@ -852,12 +852,12 @@ class _DeviceSteps:
 
 def _corner_angles(p: np.ndarray) -> list[np.ndarray]:
     """Interior angles (degrees) at the three corners of triangles ``p (..., 3, 3)``, each ``(...)``."""
-    out = []
-    for i in range(3):
-        u = p[..., (i + 1) % 3, :] - p[..., i, :]
-        w = p[..., (i + 2) % 3, :] - p[..., i, :]
-        out.append(np.degrees(np.arctan2(np.linalg.norm(np.cross(u, w), axis=-1), (u * w).sum(axis=-1))))
-    return out
+    e = [p[..., (i + 1) % 3, :] - p[..., i, :] for i in range(3)]
+    # |u x w| is twice the area at every corner: one cross product, not three
+    cr = _cross(e[0], e[2])
+    area2 = np.sqrt(np.einsum("...j,...j->...", cr, cr))
+    # the corner between e[i] and -e[i - 1]; 0 - x: a zero-length edge gives +0
+    return [np.degrees(np.arctan2(area2, 0.0 - np.einsum("...j,...j->...", e[i], e[i - 1]))) for i in range(3)]
 
 
 def _min_angles(p: np.ndarray) -> np.ndarray:
@@ -1140,6 +1140,22 @@ def _steepness(tri: np.ndarray, corner_normals: np.ndarray, centroid_normals: np
     return np.sort(np.stack(cos), axis=0)[2]
 
 
+def _steep_below(tri: np.ndarray, corner_normals: np.ndarray, normal_at, steep_cos: float) -> np.ndarray:
+    """``(...) bool``: :func:`_steepness` of triangles ``tri (..., 3, 3)``
+    under ``steep_cos``, the corners' data normals given ``(..., 3, 3)``.
+    The centroid's normal (``normal_at``, a search) is looked up only where
+    two corners are under it: elsewhere the second largest of the four
+    cosines is not (bunny points, K = 101: the steep pass 64 -> 38 ms)."""
+    fn = _unit_normals(tri)
+    corner = np.stack([_cosines(fn, corner_normals[..., j, :]) for j in range(3)])
+    out = np.zeros(tri.shape[:-2], bool)
+    cand = (corner < steep_cos).sum(axis=0) >= 2
+    if cand.any():
+        cen = _cosines(fn[cand], normal_at(tri[cand].mean(axis=1)))
+        out[cand] = np.sort(np.vstack([corner[:, cand], cen[None]]), axis=0)[2] < steep_cos
+    return out
+
+
 def _mesh_steepness(x: np.ndarray, f: np.ndarray, node_normals: np.ndarray, normal_at, steep_cos: float) -> np.ndarray:
     """:func:`_steepness` of faces ``f`` ``(T,)``, the corners' normals given
     (``node_normals (V, 3)``); the centroid is looked up only where two
@@ -1226,16 +1242,11 @@ def _flatten_steep(x, f, nrm, ref, indptr, nbr, on_border, project, normal_at, n
         tri = np.broadcast_to(cur, (len(pq),) + cur.shape).copy()
         tri[:, rows, pc] = pq[:, owner]
         # the data's normals at the moved corners (on an input mesh the
-        # projection's own) and at the centroids, in one search
-        cen = tri.mean(axis=2).reshape(-1, 3)
-        if exact_normals:
-            dq, dc = nq, normal_at(cen)
-        else:
-            dn = normal_at(np.concatenate([pq.reshape(-1, 3), cen]))
-            dq, dc = dn[: pq.shape[0] * pq.shape[1]].reshape(pq.shape), dn[pq.shape[0] * pq.shape[1]:]
+        # projection's own)
+        dq = nq if exact_normals else normal_at(pq.reshape(-1, 3)).reshape(pq.shape)
         corner_n = np.broadcast_to(np.take(node_normals, f[pf], axis=0), tri.shape).copy()
         corner_n[:, rows, pc] = dq[:, owner]
-        st = _steepness(tri, corner_n, dc.reshape(tri.shape[:2] + (3,)))
+        st_bad = _steep_below(tri, corner_n, normal_at, steep_cos)
         fn = _cross(tri[..., 1, :] - tri[..., 0, :], tri[..., 2, :] - tri[..., 0, :])
         turned = ((np.minimum((fn * ref[pf][None]).sum(axis=2), (fn * start_n[pf][None]).sum(axis=2)) <= 0)) & ~flagged0[pf][None]
         # nor may a move turn a face against the data that was not (the
@@ -1244,7 +1255,7 @@ def _flatten_steep(x, f, nrm, ref, indptr, nbr, on_border, project, normal_at, n
         # (where the data's normal is known at every corner)
         turned |= _against_corners(corner_n, fn) & ~against_now[pf][None] & (np.abs(corner_n).sum(axis=-1) > 0).all(axis=-1)
         sm, good = _angle_counts(tri)
-        n_bad = np.add.reduceat((st < steep_cos).astype(np.int64), start, axis=1)  # (C, N)
+        n_bad = np.add.reduceat(st_bad.astype(np.int64), start, axis=1)  # (C, N)
         ok = (n_bad < n_bad0[None]) & (np.minimum.reduceat(sm, start, axis=1) >= np.minimum(a0, min_angle)[None])
         ok &= ~np.logical_or.reduceat(turned, start, axis=1)
         score = np.where(ok, -n_bad + 0.5 * np.add.reduceat(good.astype(np.float64), start, axis=1) / (3 * cnt[None]), -np.inf)
