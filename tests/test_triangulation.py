@@ -132,3 +132,53 @@ def test_open_data_is_covered_to_its_border(name, mode, k, far_share):
     d = np.abs(point_to_mesh(pts, r.vertices, r.faces)) / np.linalg.norm(np.ptp(pts, axis=0))
     assert (d > 0.01).mean() < far_share
     assert r.stats["border_band_vertices"] > 0
+
+
+def _polygons_by_walking(f: np.ndarray, k: int) -> list[list[int]]:
+    """Reference for :func:`patch_polygons`: walk each vertex's faces from
+    the face after which none comes on the border (else its first face),
+    to the face holding the half-edge back."""
+    out = []
+    for p in range(k):
+        inc = [(t, int(np.flatnonzero(f[t] == p)[0])) for t in range(len(f)) if p in f[t]]
+        if not inc:
+            out.append([])
+            continue
+        def nxt(t, c):
+            w = f[t, c - 1]
+            for t2, c2 in inc:
+                if f[t2, (c2 + 1) % 3] == w:
+                    return (t2, c2)
+            return None
+        preds = {nxt(t, c) for t, c in inc} - {None}
+        start = next((tc for tc in inc if tc not in preds), inc[0])
+        seq, cur = [start], nxt(*start)
+        while cur is not None and cur != start:
+            seq.append(cur)
+            cur = nxt(*cur)
+        out.append([k + t for t, _ in seq])
+    return out
+
+
+@pytest.mark.parametrize("closed", [True, False])
+def test_patch_polygons_walk_round_each_vertex(closed):
+    """Each vertex's faces in cyclic order (an open chain from the border
+    on an open mesh), as a walk round the vertex finds them."""
+    from topoest_cl.triangulation import patch_polygons
+
+    if closed:
+        pts = shapes.sphere(300, seed=1)
+        from scipy.spatial import ConvexHull
+
+        f = orient_faces(ConvexHull(pts).simplices, pts)
+    else:
+        pts, f = _grid(7, 5)
+    rng = np.random.default_rng(0)
+    f = f[rng.permutation(len(f))]
+    f = np.roll(f, 1, axis=1)  # (the same faces, other first corners)
+    k = int(f.max()) + 1
+    got = patch_polygons(f, k + 2)  # two vertices no face uses
+    want = _polygons_by_walking(f, k + 2)
+    assert [g.tolist() for g in got] == want
+    assert got[-1].size == 0 and got[-2].size == 0
+    assert all(len(g) == np.count_nonzero((f == p).any(axis=1)) for p, g in enumerate(got))

@@ -48,25 +48,35 @@ def patch_polygons(dual_faces: np.ndarray, k: int) -> list[np.ndarray]:
     succ[ok] = succ_face[ok] * 3 + corner
     has_pred = np.zeros(v.size, bool)
     has_pred[succ[ok]] = True
+    # each patch's chain starts at its first incidence (in index order) that
+    # no face precedes, else (a closed fan) at its first incidence; a closed
+    # fan is cut before its start, and the chains are ranked by pointer
+    # jumping (a loop over patches cost 5-9 ms at K = 800)
     by_vertex = np.argsort(v, kind="stable")
-    starts_at = np.searchsorted(v[by_vertex], np.arange(k + 1))
-    succ_l, pred_l, byv = succ.tolist(), has_pred.tolist(), by_vertex.tolist()
-    polys = []
-    for p in range(k):
-        inc = byv[starts_at[p] : starts_at[p + 1]]
-        if not inc:
-            polys.append(np.zeros(0, np.int64))
-            continue
-        # an open fan starts where no face precedes
-        start = next((i for i in inc if not pred_l[i]), inc[0])
-        seq = [start]
-        cur = succ_l[start]
-        while cur >= 0 and cur != start and len(seq) < len(inc):
-            seq.append(cur)
-            cur = succ_l[cur]
-        polys.append(np.array(seq, np.int64) // 3 + k)
-    return polys
-
+    vs = v[by_vertex]
+    first = np.r_[True, vs[1:] != vs[:-1]] if vs.size else np.zeros(0, bool)
+    start_of = np.full(k, -1, np.int64)
+    start_of[vs[first]] = by_vertex[first]
+    free = by_vertex[~has_pred[by_vertex]]
+    fv, at = np.unique(v[free], return_index=True)
+    start_of[fv] = free[at]
+    nxt = succ.copy()
+    nxt[(nxt >= 0) & (nxt == start_of[v])] = -1
+    pred = np.full(v.size, -1, np.int64)
+    pred[nxt[nxt >= 0]] = np.flatnonzero(nxt >= 0)
+    depth = (pred >= 0).astype(np.int64)
+    root = np.where(pred >= 0, pred, np.arange(v.size))
+    jump = pred.copy()
+    while (jump >= 0).any():
+        on = jump >= 0
+        depth[on] += depth[jump[on]]
+        root[on] = root[jump[on]]
+        jump[on] = jump[jump[on]]
+    # (only the chain from the start: one per patch of a vertex-manifold dual)
+    keep = np.flatnonzero(root == start_of[v])
+    order = keep[np.lexsort((depth[keep], v[keep]))]
+    counts = np.bincount(v[keep], minlength=k)
+    return np.split(order // 3 + k, np.cumsum(counts)[:-1])
 
 
 def border_half_edges(faces: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
