@@ -1,7 +1,7 @@
 """Mesh adaptation: 50 iterations on the bunny point cloud at k = 1,500, OpenCL
 spring step against the NumPy reference step in the same run (re-projection
-included in both), the same without the last passes (slivers, steep faces),
-plus the angle statistics before and after.
+included in both), the 50 steps' own share, the same without the last
+passes (slivers, steep faces), plus the angle statistics before and after.
 
     python bench/bench_adapt.py [--quick]
 """
@@ -29,14 +29,24 @@ def main() -> None:
     r = estimate(pts, k, adapt_iterations=0)
     surf = PointSurface(pts, point_normals(pts))
     adapt(r.vertices, r.faces, surf, iterations=2)  # build the kernel, fit the surface once
-    t_k, a = best_of(lambda: adapt(r.vertices, r.faces, surf, iterations=50), 5)
-    t_k0, _ = best_of(lambda: adapt(r.vertices, r.faces, surf, iterations=50, sliver_deg=0.0), 5)
-    t_ks, _ = best_of(lambda: adapt(r.vertices, r.faces, surf, iterations=50, steep_cos=None), 5)
+    # best of 15: run to run this machine's timings vary by 25 % and more
+    reps = 3 if args.quick else 15
+    steps = []
+
+    def full():
+        out = adapt(r.vertices, r.faces, surf, iterations=50)
+        steps.append(out.timings["iterations"])
+        return out
+
+    t_k, a = best_of(full, reps)
+    t_k0, _ = best_of(lambda: adapt(r.vertices, r.faces, surf, iterations=50, sliver_deg=0.0), reps)
+    t_ks, _ = best_of(lambda: adapt(r.vertices, r.faces, surf, iterations=50, steep_cos=None), reps)
     t_np, _ = best_of(lambda: adapt(r.vertices, r.faces, surf, iterations=50, use_kernel=False), 3)
     print(f"bunny points k={k}: V={len(r.vertices)} T={len(r.faces)}")
     print("| 50 iterations, warm | ms |")
     print("|---|---:|")
     print(f"| OpenCL spring step + re-projection | {1e3 * t_k:.1f} |")
+    print(f"| of which the 50 steps alone (springs, re-projection, fold checks) | {1e3 * min(steps):.1f} |")
     print(f"| the same without the sliver pass | {1e3 * t_k0:.1f} |")
     print(f"| the same without the steep pass ({a.steep_moved} nodes moved with it) | {1e3 * t_ks:.1f} |")
     print(f"| NumPy reference step + re-projection | {1e3 * t_np:.1f} |")
