@@ -10,46 +10,14 @@
 //
 // flags[slot_out] = 1 where any triangle folds (every writer writes the same
 // value): the next undo round and re-check read it on the device, and the
-// host reads a batch's flags once at its end.
+// host reads a batch's flags once at its end.  slot_in = -1: a step's first
+// check (of every triangle).
 
 inline float tri_quality(const float3 a, const float3 b, const float3 c)
 {
     const float3 u = b - a, w = c - a, z = c - b;
     const float l2 = dot(u, u) + dot(w, w) + dot(z, z);
     return l2 > 0.0f ? 3.4641016f * length(cross(u, w)) / l2 : 0.0f;
-}
-
-inline void check_face(const int j0,
-                       __global const float4 *restrict x,
-                       __global const float4 *restrict x_prev,
-                       const float q_min,
-                       __global const float4 *restrict nrm,
-                       __global const int *restrict faces,
-                       __global const float4 *restrict ref,
-                       __global const uchar *restrict was,
-                       const int t,
-                       __global uchar *restrict fold,
-                       __global uchar *restrict against,
-                       __global int *restrict flags,
-                       const int slot_out)
-{
-    // (straight-line code with the padded work-items computing face t - 1,
-    // as in project.cl, ran 1.7x slower here: bunny points, K = 1,500)
-    if (j0 >= t)
-        return;
-    const int j = j0;
-    const int a = faces[3 * j], b = faces[3 * j + 1], c = faces[3 * j + 2];
-    const float3 xa = x[a].xyz;
-    const float3 fn = cross(x[b].xyz - xa, x[c].xyz - xa);
-    const float3 s = nrm[a].xyz + nrm[b].xyz + nrm[c].xyz;
-    const uchar ag = dot(fn, s) <= 0.0f;
-    against[j] = ag;
-    const float q = tri_quality(xa, x[b].xyz, x[c].xyz);
-    const uchar collapse = q < q_min && q < tri_quality(x_prev[a].xyz, x_prev[b].xyz, x_prev[c].xyz);
-    const uchar fd = (dot(fn, ref[j].xyz) <= 0.0f) || (ag && !was[j]) || collapse;
-    fold[j] = fd;
-    if (fd)
-        flags[slot_out] = 1;
 }
 
 __kernel void fold_check(__global const float4 *restrict x,
@@ -63,43 +31,44 @@ __kernel void fold_check(__global const float4 *restrict x,
                          __global uchar *restrict fold,
                          __global uchar *restrict against,
                          __global int *restrict flags,
+                         __global const uchar *restrict stopped,
+                         const int offset,
+                         const int slot_in,
                          const int slot_out)
 {
-    check_face(get_global_id(0), x, x_prev, q_min, nrm, faces, ref, was, t, fold, against, flags, slot_out);
-}
-
-// The check again after an undo round, only where the check before it
-// (flag slot_in) found a fold, and only for the triangles with a node the
-// step stopped (stopped[offset + node]): the others kept their nodes, and
-// fold and against hold this check's result for them already.
-
-__kernel void fold_recheck(__global const float4 *restrict x,
-                           __global const float4 *restrict x_prev,
-                           const float q_min,
-                           __global const float4 *restrict nrm,
-                           __global const int *restrict faces,
-                           __global const float4 *restrict ref,
-                           __global const uchar *restrict was,
-                           const int t,
-                           __global uchar *restrict fold,
-                           __global uchar *restrict against,
-                           __global int *restrict flags,
-                           __global const uchar *restrict stopped,
-                           const int offset,
-                           const int slot_in,
-                           const int slot_out)
-{
+    // (straight-line code with the padded work-items computing face t - 1,
+    // as in project.cl, ran 1.7x slower here: bunny points, K = 1,500)
     const int j = get_global_id(0);
-    if (j >= t || !flags[slot_in])
+    if (j >= t)
         return;
-    __global const uchar *st = stopped + offset;
-    if (!(st[faces[3 * j]] | st[faces[3 * j + 1]] | st[faces[3 * j + 2]])) {
-        // (the undo stops every node of a folded triangle: kept for safety)
-        if (fold[j])
-            flags[slot_out] = 1;
-        return;
+    const int a = faces[3 * j], b = faces[3 * j + 1], c = faces[3 * j + 2];
+    if (slot_in >= 0) {
+        // the check again after an undo round (slot_in: the flag of the
+        // check before it): nothing where that one found no fold, and only
+        // the triangles with a node the step stopped (stopped[offset +
+        // node]); the others kept their nodes, and fold and against hold
+        // this check's result for them already
+        if (!flags[slot_in])
+            return;
+        __global const uchar *st = stopped + offset;
+        if (!(st[a] | st[b] | st[c])) {
+            // (the undo stops every node of a folded triangle: kept for safety)
+            if (fold[j])
+                flags[slot_out] = 1;
+            return;
+        }
     }
-    check_face(j, x, x_prev, q_min, nrm, faces, ref, was, t, fold, against, flags, slot_out);
+    const float3 xa = x[a].xyz;
+    const float3 fn = cross(x[b].xyz - xa, x[c].xyz - xa);
+    const float3 s = nrm[a].xyz + nrm[b].xyz + nrm[c].xyz;
+    const uchar ag = dot(fn, s) <= 0.0f;
+    against[j] = ag;
+    const float q = tri_quality(xa, x[b].xyz, x[c].xyz);
+    const uchar collapse = q < q_min && q < tri_quality(x_prev[a].xyz, x_prev[b].xyz, x_prev[c].xyz);
+    const uchar fd = (dot(fn, ref[j].xyz) <= 0.0f) || (ag && !was[j]) || collapse;
+    fold[j] = fd;
+    if (fd)
+        flags[slot_out] = 1;
 }
 
 // Undo the step for every node of a folded triangle: one work-item per node,

@@ -280,7 +280,9 @@ def test_fold_kernels_match_numpy_reference(cl_device, fan_mesh):
     x0b = cl_device.to_device(SpringKernel._f4(x0))
     # the check's "any fold" flag: set in its own slot only
     flags = cl_device.to_device(np.zeros(6, np.int32))
-    cl_device.run(fk, "fold_check", -(-t // ls) * ls, xb, x0b, np.float32(Q_MIN), nb, fb, refb, wasb, np.int32(t), foldb, agb, flags, np.int32(2))
+    nostop = cl_device.to_device(np.zeros(n, np.uint8))
+    first = (nostop, np.int32(0), np.int32(-1))  # a step's first check: no flag before it
+    cl_device.run(fk, "fold_check", -(-t // ls) * ls, xb, x0b, np.float32(Q_MIN), nb, fb, refb, wasb, np.int32(t), foldb, agb, flags, *first, np.int32(2))
     fold_k = cl_device.read(foldb, np.empty(t, np.uint8)).astype(bool)
     ag_k = cl_device.read(agb, np.empty(t, np.uint8)).astype(bool)
     np.testing.assert_array_equal(fold_k, fold_r)
@@ -290,7 +292,7 @@ def test_fold_kernels_match_numpy_reference(cl_device, fan_mesh):
     assert not fold_check_reference(v, v, f, ref, np.zeros(len(f), bool), v)[0].any()
     vb = cl_device.to_device(SpringKernel._f4(v))
     cl_device.run(fk, "fold_check", -(-t // ls) * ls, vb, vb, np.float32(Q_MIN), vb, fb, refb,
-                  cl_device.to_device(np.zeros(t, np.uint8)), np.int32(t), cl_device.empty(t), cl_device.empty(t), flags, np.int32(3))
+                  cl_device.to_device(np.zeros(t, np.uint8)), np.int32(t), cl_device.empty(t), cl_device.empty(t), flags, *first, np.int32(3))
     assert cl_device.read(flags, np.empty(6, np.int32))[3] == 0
     # undo: every node of a folded face goes back, with zero velocity and
     # move; nothing moves where the flag it is given is not set
@@ -330,12 +332,11 @@ def test_fold_kernels_match_numpy_reference(cl_device, fan_mesh):
     xu[bad] = x_prev[bad]
     fold_u, against_u = fold_check_reference(xu, np.where(bad[:, None], v, nrm), f, ref, was, x0)
     assert not np.array_equal(fold_u, fold_r)
-    rc = cl_device.kernel("folds", "fold_recheck")
     agb2 = cl_device.to_device(ag_k.astype(np.uint8))
-    cl_device.run(rc, "fold_recheck", -(-t // ls) * ls, xnb, x0b, np.float32(Q_MIN), nnb, fb, refb, wasb, np.int32(t), foldb, agb2, flags,
+    cl_device.run(fk, "fold_check", -(-t // ls) * ls, xnb, x0b, np.float32(Q_MIN), nnb, fb, refb, wasb, np.int32(t), foldb, agb2, flags,
                   stopb, np.int32(n), np.int32(3), np.int32(4))
     np.testing.assert_array_equal(cl_device.read(foldb, np.empty(t, np.uint8)).astype(bool), fold_r)
-    cl_device.run(rc, "fold_recheck", -(-t // ls) * ls, xnb, x0b, np.float32(Q_MIN), nnb, fb, refb, wasb, np.int32(t), foldb, agb2, flags,
+    cl_device.run(fk, "fold_check", -(-t // ls) * ls, xnb, x0b, np.float32(Q_MIN), nnb, fb, refb, wasb, np.int32(t), foldb, agb2, flags,
                   stopb, np.int32(n), np.int32(2), np.int32(4))
     np.testing.assert_array_equal(cl_device.read(foldb, np.empty(t, np.uint8)).astype(bool), fold_u)
     np.testing.assert_array_equal(cl_device.read(agb2, np.empty(t, np.uint8)).astype(bool), against_u)

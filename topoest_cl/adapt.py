@@ -668,12 +668,12 @@ class _DeviceSteps:
         if which == "proj":
             return "project", "project_nodes", (self.xs, self.fit, self.xb[a], self.nb[a], self.fixed,
                                                 np.int32(self.n), self.xb[b], self.nb[b], self.dispb, np.int32(0))
-        if which == "fold":
-            return "folds", "fold_check", (self.xb[b], self.xb[a], np.float32(Q_MIN), self.nb[b], self.faces, self.ref,
-                                           self.wb[a], np.int32(self.t), self.foldb, self.wb[b], self.anyb, np.int32(self._scratch + 1))
-        if which == "recheck":
-            return "folds", "fold_recheck", (self.xb[b], self.xb[a], np.float32(Q_MIN), self.nb[b], self.faces, self.ref, self.wb[a],
-                                             np.int32(self.t), self.foldb, self.wb[b], self.anyb, self.stopb, np.int32(0), np.int32(0), np.int32(0))
+        if which in ("fold", "recheck"):
+            # (the first check: no flag before it; the last argument, its
+            # own flag, is set per launch)
+            slot_in = np.int32(-1 if which == "fold" else 0)
+            return "folds", "fold_check", (self.xb[b], self.xb[a], np.float32(Q_MIN), self.nb[b], self.faces, self.ref, self.wb[a],
+                                           np.int32(self.t), self.foldb, self.wb[b], self.anyb, self.stopb, np.int32(0), slot_in, np.int32(self._scratch + 1))
         if which == "rest":
             return "rest", "rest_lengths", (self.xb[a], self.faces, self.slot_faces, np.int32(self.slots), self.spring.rest)
         return "folds", "revert_nodes", (self.vf_ptr, self.vf_idx, self.foldb, self.xb[a], self.nb[a], np.int32(self.n), self.xb[b],
@@ -794,7 +794,7 @@ class _DeviceSteps:
             self._revert(a, slot + r, off)
             rc.set_arg(rc.num_args - 2, np.int32(slot + r))
             rc.set_arg(rc.num_args - 1, np.int32(slot + r + 1))
-            self.dev.launch(rc, "fold_recheck", self.items_f)
+            self.dev.launch(rc, "fold_check", self.items_f)
         self.cur = b
 
     def step(self, it: int, f, ref, host_projection=None) -> None:

@@ -62,8 +62,6 @@ LOCAL_SIZE = {
     ("fold_check", "gpu"): 64,
     ("revert_nodes", "cpu"): 64,
     ("revert_nodes", "gpu"): 64,
-    ("fold_recheck", "cpu"): 64,
-    ("fold_recheck", "gpu"): 64,
     ("rest_lengths", "cpu"): 64,
     ("rest_lengths", "gpu"): 64,
     ("sheet_variation", "cpu"): 64,
