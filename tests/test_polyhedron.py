@@ -157,3 +157,40 @@ def test_spacing_tree_keeps_each_samples_spacing():
     # a tree of fewer than 17 points: its farthest neighbour's middle, as before
     few = cKDTree(pts[:9])
     assert np.array_equal(_SpacingTree(few).spacing(np.arange(9)), few.query(pts[:9], 9)[0][:, 4])
+
+
+def _moebius(n: int) -> np.ndarray:
+    """Faces of a Moebius strip of ``n`` quads (vertices 0..2n-1, top i and
+    bottom n + i), each quad as two triangles wound one way."""
+    f = []
+    for i in range(n):
+        a, b = i, n + i
+        if i < n - 1:
+            c, d = i + 1, n + i + 1
+        else:
+            c, d = n, 0  # the half twist: top joins bottom
+        f += [(a, b, c), (b, d, c)]
+    return np.array(f, np.int64)
+
+
+@pytest.mark.parametrize("n", [6, 25])
+def test_local_twist_drops_the_least_supported_face_of_a_short_twist(n):
+    """A Moebius strip is one orientation-reversing cycle of 2 n faces: at
+    up to TWIST_CYCLE_MAX faces its least supported face goes (and only
+    it), a longer one is left to the global orientation; an orientable
+    strip (no twist) loses nothing, whatever its votes."""
+    from topoest_cl.polyhedron import TWIST_CYCLE_MAX, _local_twist
+
+    f = _moebius(n)
+    votes = np.arange(len(f))[::-1] + 3
+    weak = 2 * n // 2 + 1
+    votes[weak] = 1
+    drop = _local_twist(f, votes)
+    if 2 * n <= TWIST_CYCLE_MAX:
+        assert np.flatnonzero(drop).tolist() == [weak]
+    else:
+        assert not drop.any()
+    # the same strip without the twist (its last quad closes top to top)
+    g = f.copy()
+    g[-2:] = [(n - 1, 2 * n - 1, 0), (2 * n - 1, n, 0)]
+    assert not _local_twist(g, votes).any()

@@ -603,16 +603,32 @@ def _local_twist(faces: np.ndarray, votes: np.ndarray) -> np.ndarray:
     parity = np.full(nf, -1, np.int64)
     parent = np.full(nf, -1, np.int64)
     depth = np.zeros(nf, np.int64)
-    pair_flip = dict(zip(zip(np.minimum(fa, fb).tolist(), np.maximum(fa, fb).tolist()), flip.tolist()))
+    # each pair's flip by its key, for the tree edges of each search
+    pk = np.minimum(fa, fb) * nf + np.maximum(fa, fb)
+    pk_order = np.argsort(pk, kind="stable")
+    pk_sorted = pk[pk_order]
     for start in range(nf):
         if parity[start] >= 0:
             continue
         order, pred = breadth_first_order(g, start, directed=False, return_predecessors=True)
-        parity[start] = 0
-        for f in order[1:].tolist():
-            p = int(pred[f])
-            parent[f], depth[f] = p, depth[p] + 1
-            parity[f] = parity[p] ^ int(pair_flip[(min(f, p), max(f, p))])
+        kids = order[1:]
+        up = pred[kids].astype(np.int64)
+        parent[kids] = up
+        # (the last pair of equal keys, should two faces share two edges)
+        at = pk_order[np.searchsorted(pk_sorted, np.minimum(kids, up) * nf + np.maximum(kids, up), side="right") - 1]
+        # parity and depth along the tree to the start, by pointer jumping
+        par = np.zeros(nf, np.int64)
+        dep = np.zeros(nf, np.int64)
+        jump = np.full(nf, -1, np.int64)
+        par[kids], dep[kids], jump[kids] = flip[at], 1, up
+        while True:
+            on = np.flatnonzero(jump >= 0)
+            if on.size == 0:
+                break
+            par[on] ^= par[jump[on]]
+            dep[on] += dep[jump[on]]
+            jump[on] = jump[jump[on]]
+        parity[order], depth[order] = par[order], dep[order]
     conflict = np.flatnonzero((parity[fa] ^ parity[fb]) != flip)
     if conflict.size == 0:
         return drop

@@ -94,11 +94,11 @@ def vertex_fans(faces: np.ndarray, n_vertices: int) -> np.ndarray:
     (1 for a manifold vertex, 0 for an unreferenced one) -> ``(V,)``."""
     f = np.asarray(faces, np.int64)
     nf = f.shape[0]
-    # nodes: (vertex, face) incidences; link two incidences of the same vertex
-    # when their faces share an edge that contains that vertex
+    if nf == 0:
+        return np.zeros(n_vertices, np.int64)
+    # nodes: the face corners; link two corners of the same vertex when
+    # their faces share an edge that contains that vertex
     corner_v = f.reshape(-1)
-    corner_f = np.repeat(np.arange(nf), 3)
-    inc = corner_v * nf + corner_f  # unique per incidence (faces have distinct corners)
     e, _, fe = edges_of(f)
     # per edge, the faces using it
     ef = fe.reshape(-1)
@@ -115,22 +115,21 @@ def vertex_fans(faces: np.ndarray, n_vertices: int) -> np.ndarray:
         for a in range(m):
             for b in range(a + 1, m):
                 pairs_a.append(np.stack([ef[s + a], ff[s + a], ff[s + b]], 1))
+    # (corner 3 t + c is vertex f[t, c] of face t)
     if pairs_a:
         p = np.concatenate(pairs_a)
         ev = e[p[:, 0]]
-        na = np.concatenate([ev[:, 0] * nf + p[:, 1], ev[:, 1] * nf + p[:, 1]])
-        nb = np.concatenate([ev[:, 0] * nf + p[:, 2], ev[:, 1] * nf + p[:, 2]])
+        ends = [ev[:, 0], ev[:, 1]]
+        na = np.concatenate([3 * p[:, 1] + (f[p[:, 1]] == x[:, None]).argmax(axis=1) for x in ends])
+        nb = np.concatenate([3 * p[:, 2] + (f[p[:, 2]] == x[:, None]).argmax(axis=1) for x in ends])
     else:
         na = nb = np.zeros(0, np.int64)
-    ids, inv = np.unique(np.concatenate([inc, na, nb]), return_inverse=True)
-    m = ids.size
-    a_i, b_i = inv[inc.size : inc.size + na.size], inv[inc.size + na.size :]
-    g = coo_matrix((np.ones(a_i.size), (a_i, b_i)), shape=(m, m))
-    _, comp = connected_components(g, directed=False)
-    comp_v = ids // nf
-    uniq_pairs = unique1d(row_keys(np.stack([comp_v, comp], 1)))
-    base = max(int(comp_v.max()), int(comp.max())) + 1 if comp.size else 1
-    return np.bincount(uniq_pairs // base, minlength=n_vertices)
+    g = coo_matrix((np.ones(na.size), (na, nb)), shape=(3 * nf, 3 * nf))
+    n_comp, comp = connected_components(g, directed=False)
+    # a fan's corners are all one vertex's: each fan counts once, for its vertex
+    vertex_of = np.zeros(n_comp, np.int64)
+    vertex_of[comp] = corner_v
+    return np.bincount(vertex_of, minlength=n_vertices)
 
 
 def is_consistently_oriented(faces: np.ndarray) -> bool:
