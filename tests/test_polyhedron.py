@@ -194,3 +194,6 @@ def test_local_twist_drops_the_least_supported_face_of_a_short_twist(n):
     g = f.copy()
     g[-2:] = [(n - 1, 2 * n - 1, 0), (2 * n - 1, n, 0)]
     assert not _local_twist(g, votes).any()
+    # both, as two pieces of one dual: the twisted one's face goes
+    both = _local_twist(np.concatenate([g, f + 2 * n]), np.r_[votes, votes])
+    assert np.flatnonzero(both).tolist() == ([len(g) + weak] if 2 * n <= TWIST_CYCLE_MAX else [])

@@ -589,7 +589,7 @@ def _local_twist(faces: np.ndarray, votes: np.ndarray) -> np.ndarray:
     (K = 530, seed 22995) two seams from rim to rim, which cut off half of
     it; the twist itself was a cycle of 14 faces."""
     from scipy.sparse import coo_matrix
-    from scipy.sparse.csgraph import breadth_first_order
+    from scipy.sparse.csgraph import breadth_first_order, connected_components
 
     nf = faces.shape[0]
     drop = np.zeros(nf, bool)
@@ -600,35 +600,30 @@ def _local_twist(faces: np.ndarray, votes: np.ndarray) -> np.ndarray:
     flip = faces[fb, he[:, 1] % 3] != faces[fa, (he[:, 0] + 1) % 3]
     g = coo_matrix((np.ones(fa.size), (fa, fb)), shape=(nf, nf)).tocsr()
     g = g + g.T
-    parity = np.full(nf, -1, np.int64)
-    parent = np.full(nf, -1, np.int64)
-    depth = np.zeros(nf, np.int64)
-    # each pair's flip by its key, for the tree edges of each search
+    # a search tree per component of the face graph, from its first face;
+    # each tree edge's flip by its pair's key
     pk = np.minimum(fa, fb) * nf + np.maximum(fa, fb)
     pk_order = np.argsort(pk, kind="stable")
     pk_sorted = pk[pk_order]
-    for start in range(nf):
-        if parity[start] >= 0:
-            continue
+    _, comp = connected_components(g, directed=False)
+    parent = np.full(nf, -1, np.int64)
+    up_flip = np.zeros(nf, np.int64)
+    for start in np.unique(comp, return_index=True)[1].tolist():
         order, pred = breadth_first_order(g, start, directed=False, return_predecessors=True)
         kids = order[1:]
         up = pred[kids].astype(np.int64)
         parent[kids] = up
         # (the last pair of equal keys, should two faces share two edges)
-        at = pk_order[np.searchsorted(pk_sorted, np.minimum(kids, up) * nf + np.maximum(kids, up), side="right") - 1]
-        # parity and depth along the tree to the start, by pointer jumping
-        par = np.zeros(nf, np.int64)
-        dep = np.zeros(nf, np.int64)
-        jump = np.full(nf, -1, np.int64)
-        par[kids], dep[kids], jump[kids] = flip[at], 1, up
-        while True:
-            on = np.flatnonzero(jump >= 0)
-            if on.size == 0:
-                break
-            par[on] ^= par[jump[on]]
-            dep[on] += dep[jump[on]]
-            jump[on] = jump[jump[on]]
-        parity[order], depth[order] = par[order], dep[order]
+        up_flip[kids] = flip[pk_order[np.searchsorted(pk_sorted, np.minimum(kids, up) * nf + np.maximum(kids, up), side="right") - 1]]
+    # parity and depth along the trees to their roots, by pointer jumping
+    parity, depth, jump = up_flip, (parent >= 0).astype(np.int64), parent.copy()
+    while True:
+        on = np.flatnonzero(jump >= 0)
+        if on.size == 0:
+            break
+        parity[on] ^= parity[jump[on]]
+        depth[on] += depth[jump[on]]
+        jump[on] = jump[jump[on]]
     conflict = np.flatnonzero((parity[fa] ^ parity[fb]) != flip)
     if conflict.size == 0:
         return drop
