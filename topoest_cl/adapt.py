@@ -1208,8 +1208,9 @@ def _flatten_steep(x, f, nrm, ref, indptr, nbr, on_border, project, normal_at, n
     x, nrm, node_normals = x.copy(), nrm.copy(), node_normals.copy()
     n = len(x)
     moved = np.zeros(n, bool)
-    steep = _mesh_steepness(x, f, node_normals, normal_at, steep_cos)
-    flagged0 = steep < steep_cos
+    # the faces standing steeply (only whether they do is ever asked)
+    steep = _mesh_steepness(x, f, node_normals, normal_at, steep_cos) < steep_cos
+    flagged0 = steep.copy()
     if not flagged0.any():
         return x, nrm, moved, 0
     # everything below is local to the few nodes of such faces
@@ -1218,7 +1219,7 @@ def _flatten_steep(x, f, nrm, ref, indptr, nbr, on_border, project, normal_at, n
     against_now = _against_corners(np.take(node_normals, f, axis=0), start_n)
     for _ in range(rounds):
         move = np.zeros(n, bool)
-        move[f[steep < steep_cos].reshape(-1)] = True
+        move[f[steep].reshape(-1)] = True
         move &= ~on_border
         ids = np.flatnonzero(move)
         if ids.size == 0:
@@ -1231,7 +1232,7 @@ def _flatten_steep(x, f, nrm, ref, indptr, nbr, on_border, project, normal_at, n
         start = np.r_[0, np.cumsum(cnt)[:-1]]
         owner = np.repeat(np.arange(ids.size), cnt)
         cur = np.take(x, f[pf], axis=0)
-        n_bad0 = np.add.reduceat((steep[pf] < steep_cos).astype(np.int64), start)
+        n_bad0 = np.add.reduceat(steep[pf].astype(np.int64), start)
         a0 = np.minimum.reduceat(_angle_counts(cur)[0], start)
         cnt_n = deg[ids]
         slot_n = np.repeat(indptr[ids] - np.r_[0, np.cumsum(cnt_n)[:-1]], cnt_n) + np.arange(cnt_n.sum())
@@ -1275,7 +1276,7 @@ def _flatten_steep(x, f, nrm, ref, indptr, nbr, on_border, project, normal_at, n
         x[sel], nrm[sel], node_normals[sel] = pq[best[k], k], nq[best[k], k], dq[best[k], k]
         loc = np.unique(pf[keep[owner]])
         tl = np.take(x, f[loc], axis=0)
-        steep[loc] = _steepness(tl, np.take(node_normals, f[loc], axis=0), normal_at(tl.mean(axis=1)))
+        steep[loc] = _steep_below(tl, np.take(node_normals, f[loc], axis=0), normal_at, steep_cos)
         against_now[loc] = _against_corners(np.take(node_normals, f[loc], axis=0), _unit_normals(tl))
         moved[sel] = True
     turned = int((flagged0 & ((_face_normals(x, f) * ref).sum(axis=1) <= 0)).sum()) if moved.any() else 0
