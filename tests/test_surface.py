@@ -270,6 +270,45 @@ def test_graph_edge_kernel_matches_numpy_reference(cl_device):
     assert (got2 != ref2).mean() < 1e-4 and ref2.sum() < ref.sum()
 
 
+def test_edge_list_kernel_matches_numpy_reference(cl_device):
+    """kernels/edge_list.cl against the sort of every directed edge, on every
+    device: the bunny's scan (2 % of its edges listed one way), a plate with
+    stray points (edges cut by graph_edges), a grid (ties at the k-th
+    distance), duplicate points (one may stand for another in its own row)
+    and more neighbours than the kernel takes (the NumPy path)."""
+    from scipy.spatial import cKDTree
+
+    from topoest_cl.surface import EDGE_LIST_MAX_K, edge_list_reference, graph_edge_list, graph_edges
+
+    v = io.read_points(data_file("bun000.ply"))[::4]
+    rng = np.random.default_rng(4)
+    plate = np.r_[shapes.thin_plate(20000), np.c_[rng.uniform(0, 100, (30, 2)), np.full(30, 8.0)]]
+    grid = np.c_[np.mgrid[0:50, 0:50].reshape(2, -1).T * 0.5, np.zeros(2500)]
+    clouds = [(v, 16), (plate, 16), (grid, 16), (np.r_[v[:3000], v[:200], v[:50]], 16), (v[:2000], EDGE_LIST_MAX_K + 2)]
+    one_way = 0
+    for p, k in clouds:
+        d, nb = cKDTree(p).query(p, k + 1)
+        d, nb = d[:, 1:], nb[:, 1:]
+        nrm = point_normals(p)
+        sp = d[:, k // 2]
+        ok = graph_edges(p, nrm, nb, d, sp, device=cl_device)
+        ref = edge_list_reference(nb, ok)
+        got = graph_edge_list(p, nrm, nb, d, sp, device=cl_device)
+        assert got.dtype == np.int64 and got.shape == ref.shape
+        np.testing.assert_array_equal(got, ref)
+        assert (ref[:, 0] < ref[:, 1]).all() and (np.diff(ref[:, 0] * len(p) + ref[:, 1]) > 0).all()
+        # the edges of the rows: each listed one once, no other
+        lo, hi = np.minimum(np.arange(len(p))[:, None], nb)[ok], np.maximum(np.arange(len(p))[:, None], nb)[ok]
+        assert len(ref) == len(np.unique(lo * len(p) + hi)) - (lo == hi).sum()
+        if k == 16:
+            mutual = (nb[nb] == np.arange(len(p))[:, None, None]).any(axis=2)
+            one_way += int((ok & ~mutual).sum())
+    assert one_way > 0  # the kernel's own case occurred
+    # the grid has ties at the k-th distance, which the kernel settles by j's row
+    d, _ = cKDTree(grid).query(grid, 18)
+    assert (d[:, 16] == d[:, 17]).any()
+
+
 def _fits_both_ways(s: PointSurface, q: np.ndarray, allowed=None, labels=None):
     out = []
     for kernel in (False, True):

@@ -56,6 +56,8 @@ LOCAL_SIZE = {
     ("project_mesh_nodes", "gpu"): 64,
     ("graph_edges", "cpu"): 64,
     ("graph_edges", "gpu"): 64,
+    ("edge_list", "cpu"): 64,
+    ("edge_list", "gpu"): 64,
     ("fit_quadrics", "cpu"): 16,
     ("fit_quadrics", "gpu"): 64,
     ("fold_check", "cpu"): 64,

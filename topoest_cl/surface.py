@@ -193,6 +193,22 @@ def repair_normals(normals: np.ndarray, nb: np.ndarray, agree: float = 0.7, shar
 STEEP_MIN = 0.35
 
 
+#: Neighbours a point may list for :func:`edge_list`'s kernel (``EDGE_LIST_MAX_K`` there).
+EDGE_LIST_MAX_K = 64
+
+
+def edge_list_reference(nb: np.ndarray, ok: np.ndarray) -> np.ndarray:
+    """NumPy reference of :func:`edge_list`: the distinct undirected edges
+    ``(E, 2)``, lower index first, sorted, of the directed edges from each
+    point to its neighbours ``nb (n, k)`` where ``ok (n, k)``."""
+    n = nb.shape[0]
+    r, col = np.nonzero(ok)
+    ii, jj = r, nb[r, col]
+    lo, hi = np.minimum(ii, jj), np.maximum(ii, jj)
+    key = unique1d((lo.astype(np.int64) * n + hi)[lo != hi])
+    return np.stack([key // n, key % n], 1)
+
+
 def graph_edges_reference(points: np.ndarray, normals: np.ndarray, nb: np.ndarray, dist: np.ndarray, spacing: np.ndarray,
                           tangent_cut: float = 0.5, length_cut: float = 3.0) -> np.ndarray:
     """NumPy float64 reference of ``kernels/graph_edges.cl``: ``(n, k) bool``,
@@ -221,6 +237,23 @@ def graph_edges_reference(points: np.ndarray, normals: np.ndarray, nb: np.ndarra
     return out
 
 
+def _graph_edges_on_device(dev, points: np.ndarray, normals: np.ndarray, nb: np.ndarray, dist: np.ndarray, spacing: np.ndarray,
+                           tangent_cut: float, length_cut: float) -> tuple:
+    """Run ``kernels/graph_edges.cl``; its neighbour, distance and flag buffers."""
+    n, k = nb.shape
+    f4 = np.zeros((n, 4), np.float32)
+    f4[:, :3] = points - points.mean(axis=0)
+    n4 = np.zeros((n, 4), np.float32)
+    n4[:, :3] = normals
+    kern = dev.kernel("graph_edges", "graph_edges")
+    ls = dev.local_size("graph_edges")
+    out = dev.empty(n * k)
+    nb_buf, d_buf = dev.to_device(nb.astype(np.int32)), dev.to_device(dist.astype(np.float32))
+    dev.run(kern, "graph_edges", -(-n // ls) * ls, dev.to_device(f4), dev.to_device(n4), nb_buf, d_buf, dev.to_device(spacing.astype(np.float32)),
+            np.int32(n), np.int32(k), np.float32(tangent_cut), np.float32(length_cut), np.float32(STEEP_MIN), out)
+    return nb_buf, d_buf, out
+
+
 def graph_edges(points: np.ndarray, normals: np.ndarray, nb: np.ndarray, dist: np.ndarray, spacing: np.ndarray,
                 tangent_cut: float = 0.5, length_cut: float = 3.0, device: "_device.Device | str | None" = None) -> np.ndarray:
     """:func:`graph_edges_reference` on OpenCL (float32, centred): ``(n, k) bool``.
@@ -231,17 +264,43 @@ def graph_edges(points: np.ndarray, normals: np.ndarray, nb: np.ndarray, dist: n
     n, k = nb.shape
     if n == 0 or k == 0:
         return np.zeros(nb.shape, bool)
-    f4 = np.zeros((n, 4), np.float32)
-    f4[:, :3] = points - points.mean(axis=0)
-    n4 = np.zeros((n, 4), np.float32)
-    n4[:, :3] = normals
-    kern = dev.kernel("graph_edges", "graph_edges")
-    ls = dev.local_size("graph_edges")
-    out = dev.empty(n * k)
-    dev.run(kern, "graph_edges", -(-n // ls) * ls, dev.to_device(f4), dev.to_device(n4), dev.to_device(nb.astype(np.int32)),
-            dev.to_device(dist.astype(np.float32)), dev.to_device(spacing.astype(np.float32)), np.int32(n), np.int32(k),
-            np.float32(tangent_cut), np.float32(length_cut), np.float32(STEEP_MIN), out)
+    out = _graph_edges_on_device(dev, points, normals, nb, dist, spacing, tangent_cut, length_cut)[2]
     return dev.read(out, np.empty((n, k), np.uint8)).astype(bool)
+
+
+def graph_edge_list(points: np.ndarray, normals: np.ndarray, nb: np.ndarray, dist: np.ndarray, spacing: np.ndarray,
+                    tangent_cut: float = 0.5, length_cut: float = 3.0, device: "_device.Device | str | None" = None) -> np.ndarray:
+    """The graph's undirected edges ``(E, 2)`` (lower index first, sorted):
+    :func:`edge_list_reference` of :func:`graph_edges`, both kernels on the
+    device (``kernels/edge_list.cl``).  ``nb (n, k)`` are the exact nearest
+    neighbours at ``dist (n, k)``, ascending per row.  Each point ranks the
+    edges it owns, so only those listed by their larger end alone (2 % of the
+    bunny's) are sorted here (with the flags: the bunny 27 -> 15 ms, 10^6
+    points 1.5 -> 0.9 s, the old sort of every directed edge alternated)."""
+    from . import device as _device
+
+    n, k = nb.shape
+    if n == 0 or k == 0:
+        return np.zeros((0, 2), np.int64)
+    dev = _device.get_device(device)
+    if k > EDGE_LIST_MAX_K:
+        return edge_list_reference(nb, graph_edges(points, normals, nb, dist, spacing, tangent_cut, length_cut, dev))
+    nb_buf, d_buf, ok_buf = _graph_edges_on_device(dev, points, normals, nb, dist, spacing, tangent_cut, length_cut)
+    kern = dev.kernel("edge_list", "edge_list")
+    ls = dev.local_size("edge_list")
+    fwd, back = dev.empty(4 * n * k), dev.empty(4 * n * k)
+    dev.run(kern, "edge_list", -(-n // ls) * ls, nb_buf, ok_buf, d_buf, dev.to_device(np.ascontiguousarray(dist[:, -1], np.float32)),
+            np.int32(n), np.int32(k), fwd, back)
+    fw = dev.read(fwd, np.empty(n * k, np.int32))
+    bk = dev.read(back, np.empty(n * k, np.int32))
+    # the owned edges come in row order, each row's ascending: sorted keys
+    at = np.flatnonzero(fw < n)
+    key = (at // k) * n + fw[at]
+    at = np.flatnonzero(bk < n)
+    if at.size:
+        # (a merge of two sorted runs: the stable sort finds them)
+        key = np.sort(np.concatenate([key, np.sort(bk[at].astype(np.int64) * n + at // k)]), kind="stable")
+    return np.stack(np.divmod(key, n), 1)
 
 
 def fit_quadrics(points: np.ndarray, normals: np.ndarray, queries: np.ndarray, nb: np.ndarray, valid: np.ndarray, m: int = 16,
@@ -312,12 +371,7 @@ class PointSurface(Surface):
         self.normals = repair_normals(local_normals(self.points, self.normals, nb, SHEET_VARIATION, SHEET_K, device=device), nb)
         # an edge that runs along both normals crosses a thin part; one much
         # longer than both ends' spacing bridges a gap (kernels/graph_edges.cl)
-        ok = graph_edges(self.points, self.normals, nb, dist, self.spacing, tangent_cut, length_cut, device)
-        r, col = np.nonzero(ok)
-        ii, jj = r, nb[r, col]
-        lo, hi = np.minimum(ii, jj), np.maximum(ii, jj)
-        key = unique1d((lo * n + hi)[lo != hi])  # 1-D keys: far faster than unique rows
-        self.edges = np.stack([key // n, key % n], 1)
+        self.edges = graph_edge_list(self.points, self.normals, nb, dist, self.spacing, tangent_cut, length_cut, device)
         self._fits: np.ndarray | None = None
         self._fitted: np.ndarray | None = None
         #: fits on the device (``kernels/fit.cl``); False: the NumPy reference
