@@ -7,7 +7,9 @@ mesh); targets of about 600, 4,800 and 9,000 triangles.  Peers: pyacvd (mesh
 input), Instant Meshes (pyinstantmeshes; points and mesh), Open3D screened
 Poisson + quadric decimation and ball pivoting + quadric decimation (points),
 PyMeshLab screened Poisson + isotropic explicit remeshing (points) and quadric
-edge collapse (mesh).  A peer that does not import is skipped with its reason.
+edge collapse (mesh).  A peer that does not import is skipped with its reason;
+one that fails on an input gets a row with its own error (the pyinstantmeshes
+wheel reads no point cloud: "No faces found").
 Each method: wall time of the method call only (best of --repeat; our kernels
 warm, normals included for us and for the point-cloud peers that need them),
 and the bench's own counts of non-manifold edges and vertices, genus,
@@ -79,14 +81,22 @@ def _in_child(fn, *args):
     with tempfile.TemporaryDirectory() as tmp:
         out = Path(tmp) / "r.npz"
 
+        err = Path(tmp) / "error.txt"
+
         def run():
             t0 = time.perf_counter()
-            v, f = fn(*args)
+            try:
+                v, f = fn(*args)
+            except Exception as exc:  # the parent reports it
+                err.write_text(f"{type(exc).__name__}: {exc}")
+                raise
             np.savez(out, v=v, f=f, t=time.perf_counter() - t0)
 
         p = mp.get_context("fork").Process(target=run)
         p.start()
         p.join()
+        if err.exists():
+            raise RuntimeError(err.read_text())
         if p.exitcode != 0 or not out.exists():
             raise RuntimeError(f"crashed (exit code {p.exitcode})")
         r = np.load(out)
@@ -103,10 +113,17 @@ def _instant_meshes(pts, faces, T):
     import pyinstantmeshes
 
     opts = dict(target_face_count=int(T), rosy=6, posy=3, deterministic=True)
-    if faces is None:  # its point-cloud mode reads an OBJ of 'v' lines (an empty face array crashes it)
+    if faces is None:
+        # Instant Meshes meshes point clouds, but this wheel's readers take
+        # none: its OBJ reader keeps only vertices that faces use (V = 0, then
+        # a floating-point exception; remesh() with no faces goes the same
+        # way), its PLY reader refuses a file without faces.  The PLY is
+        # tried, so that the row says why
         with tempfile.TemporaryDirectory() as tmp:
-            np.savetxt(Path(tmp) / "in.obj", pts, fmt="v %.9g %.9g %.9g")
-            v, F = pyinstantmeshes.remesh_file(str(Path(tmp) / "in.obj"), str(Path(tmp) / "out.obj"), **opts)
+            ply = Path(tmp) / "in.ply"
+            head = f"ply\nformat binary_little_endian 1.0\nelement vertex {len(pts)}\nproperty float x\nproperty float y\nproperty float z\nend_header\n"
+            ply.write_bytes(head.encode() + pts.astype("<f4").tobytes())
+            v, F = pyinstantmeshes.remesh_file(str(ply), str(Path(tmp) / "out.obj"), **opts)
     else:
         v, F = pyinstantmeshes.remesh(pts.astype(np.float32), faces.astype(np.int32), **opts)
     return np.asarray(v, np.float64), np.asarray(F, np.int64)
