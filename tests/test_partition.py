@@ -180,3 +180,46 @@ def test_partition_with_local_passes(bunny_points):
     _check_assignment(bunny_points, loc.centroids, loc.labels)
     assert np.bincount(loc.labels, minlength=800).min() > 0
     assert abs(loc.inertia / full.inertia - 1) < 0.005
+
+
+def test_split_kernels_match_the_numpy_split_bit_for_bit(cl_device, bunny_points):
+    """kernels/split.cl (principal axes, then the local 2-means) against
+    partition._split's NumPy steps on every device: the same labels and
+    centroids to the last bit, for all patches or some split, with 0 and 4
+    passes, from one patch (one work-item over every point) to 800; a device
+    without float64 takes the NumPy steps."""
+    from topoest_cl.partition import _centroids, _Cloud, _frame, _principal_axes, _split, _SplitKernels
+
+    if not cl_device.has_fp64:
+        pytest.skip(f"{cl_device.info.label} has no float64: the NumPy split runs there")
+    centre, scale = _frame(bunny_points)
+    cl = _Cloud((bunny_points - centre) / scale)
+    for k in (1, 9, 800):
+        labels = np.random.default_rng(k).integers(0, k, len(bunny_points))
+        c, counts, sse = _centroids(cl, labels, k)
+        for n_new, iters in ((k, 4), (max(1, k // 3), 4), (k, 0)):
+            want = _split(cl, labels, c.copy(), counts, sse, n_new, np.random.default_rng(5), iters)
+            got = _split(cl, labels, c.copy(), counts, sse, n_new, np.random.default_rng(5), iters, device=cl_device)
+            np.testing.assert_array_equal(got[0], want[0])
+            np.testing.assert_array_equal(got[1], want[1])
+            assert got[2] == want[2] == min(n_new, k)
+            if iters:
+                assert (got[0] != labels).sum() > 0.2 * len(labels) * min(n_new, k) / k  # the splits took points
+        # the axes alone
+        slot = np.full(k, -1, np.int64)
+        which = np.arange(0, k, 2)
+        slot[which] = np.arange(which.size)
+        axes = _SplitKernels(cl_device, cl, labels, slot, which.size).axes(c[which])
+        np.testing.assert_array_equal(axes, _principal_axes(cl, labels, c, which))
+
+
+def test_partition_without_float64_splits_in_numpy(bunny_points, monkeypatch):
+    """The same partition where the device lacks float64 (the NumPy split)."""
+    from topoest_cl import device as _device
+    from topoest_cl.partition import partition as partition_of
+
+    want = partition_of(bunny_points[::3], 60, seed=2)
+    monkeypatch.setattr(_device.Device, "has_fp64", property(lambda self: False))
+    got = partition_of(bunny_points[::3], 60, seed=2)
+    np.testing.assert_array_equal(got.labels, want.labels)
+    np.testing.assert_array_equal(got.centroids, want.centroids)

@@ -57,6 +57,10 @@ LOCAL_SIZE = {
     ("graph_edges", "cpu"): 64,
     ("graph_edges", "gpu"): 64,
     ("edge_list", "cpu"): 64,
+    ("patch_covariance", "cpu"): 1,
+    ("patch_covariance", "gpu"): 64,
+    ("two_means", "cpu"): 1,
+    ("two_means", "gpu"): 64,
     ("edge_list", "gpu"): 64,
     ("fit_quadrics", "cpu"): 16,
     ("fit_quadrics", "gpu"): 64,
@@ -226,6 +230,11 @@ class Device:
 
     def __repr__(self) -> str:
         return f"Device({self.info.label!r})"
+
+    @property
+    def has_fp64(self) -> bool:
+        """Whether the device computes in float64 (``cl_khr_fp64``)."""
+        return "cl_khr_fp64" in self._cl_device.extensions
 
     @property
     def kind(self) -> str:

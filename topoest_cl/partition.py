@@ -280,6 +280,54 @@ def _principal_axes(cl: _Cloud, labels: np.ndarray, c: np.ndarray, which: np.nda
     return vecs[:, :, 2]
 
 
+class _SplitKernels:
+    """:func:`_split` on the device (``kernels/split.cl``): the points of the
+    patches to split grouped by patch (a stable sort: each group in the
+    points' order, that of np.bincount's sums), uploaded once for both
+    kernels (10^6 points at K = 10,000: the 14 splits 3.5 -> 0.7 s; the
+    bunny at K = 807: the partition 149 -> 107 ms)."""
+
+    def __init__(self, dev: "_device.Device", cl: _Cloud, labels: np.ndarray, slot: np.ndarray, m: int):
+        self.dev, self.m = dev, m
+        s = slot[labels]
+        idx = np.flatnonzero(s >= 0)
+        ss = s[idx]
+        # (a radix sort where the slots fit 16 bits: 10^6 points, 9 against 110 ms)
+        order = np.argsort(ss.astype(np.uint16) if m <= 65536 else ss, kind="stable")
+        self.at = idx[order]
+        self.slot = ss[order]
+        self.start = np.r_[0, np.cumsum(np.bincount(ss, minlength=m))].astype(np.int64)
+        self.bufs = [dev.to_device(cl.cols[d][self.at]) for d in range(3)]
+        self.start_buf = dev.to_device(self.start)
+        self.items = -(-m // dev.local_size("two_means")) * dev.local_size("two_means")
+
+    def axes(self, c: np.ndarray) -> np.ndarray:
+        """Unit principal axis ``(m, 3)`` of each patch about its centroid ``c (m, 3)``."""
+        out = self.dev.empty(8 * 6 * self.m)
+        self.dev.run(self.dev.kernel("split", "patch_covariance"), "patch_covariance", self.items, *self.bufs, self.start_buf,
+                     self.dev.to_device(np.ascontiguousarray(c, np.float64)), np.int32(self.m), out)
+        v = self.dev.read(out, np.empty((self.m, 6)))
+        cov = v[:, [0, 1, 2, 1, 3, 4, 2, 4, 5]].reshape(-1, 3, 3)
+        _, vecs = np.linalg.eigh(cov)
+        return vecs[:, :, 2]
+
+    def two_means(self, labels: np.ndarray, c: np.ndarray, cand: np.ndarray, new_ids: np.ndarray, iters: int) -> np.ndarray:
+        """The 2-means between ``c[cand]`` and ``c[new_ids]`` (updated in ``c``); the new labels."""
+        if iters <= 0:
+            return labels.copy()
+        dev = self.dev
+        ca = dev.to_device(np.ascontiguousarray(c[cand]))
+        cb = dev.to_device(np.ascontiguousarray(c[new_ids]))
+        to_b = dev.empty(max(1, self.at.size))
+        dev.run(dev.kernel("split", "two_means"), "two_means", self.items, *self.bufs, self.start_buf, ca, cb, np.int32(self.m), np.int32(iters), to_b)
+        c[cand] = dev.read(ca, np.empty((self.m, 3)))
+        c[new_ids] = dev.read(cb, np.empty((self.m, 3)))
+        flag = dev.read(to_b, np.empty(max(1, self.at.size), np.uint8))[: self.at.size]
+        lab = labels.copy()
+        lab[self.at] = np.where(flag != 0, new_ids[self.slot], cand[self.slot])
+        return lab
+
+
 def _split(
     cl: _Cloud,
     labels: np.ndarray,
@@ -289,16 +337,22 @@ def _split(
     n_new: int,
     rng: np.random.Generator,
     local_iters: int = 4,
+    device: "_device.Device | None" = None,
 ) -> tuple[np.ndarray, np.ndarray, int]:
     """Split the ``n_new`` patches of largest error and refine each split by
     local 2-means; returns labels, centroids ``(k + made, 3)`` and ``made``
-    (fewer than ``n_new`` only when no patch with non-zero error is left)."""
+    (fewer than ``n_new`` only when no patch with non-zero error is left).
+    On a ``device`` with float64 the principal axes and the 2-means run
+    there (``kernels/split.cl``), with the same result bit for bit."""
     k = c.shape[0]
     order = np.argsort(-sse, kind="stable")
     cand = order[sse[order] > 0][:n_new]
     if cand.size == 0:
         return labels, c, 0
-    axes = _principal_axes(cl, labels, c, cand)
+    slot = np.full(k, -1, np.int64)
+    slot[cand] = np.arange(cand.size)
+    kern = _SplitKernels(device, cl, labels, slot, cand.size) if device is not None and device.has_fp64 else None
+    axes = _principal_axes(cl, labels, c, cand) if kern is None else kern.axes(c[cand])
     spread = np.sqrt(sse[cand] / counts[cand])
     # the paper's random perturbation, biased towards the principal axis so
     # that the local 2-means starts from a split that separates the patch
@@ -311,8 +365,8 @@ def _split(
     new_ids = np.arange(k, kn)
     c = np.concatenate([c, c[cand] + delta])
     c[cand] -= delta
-    slot = np.full(k, -1, np.int64)
-    slot[cand] = np.arange(cand.size)
+    if kern is not None:
+        return kern.two_means(labels, c, cand, new_ids, local_iters), c, int(cand.size)
     s = slot[labels]
     idx = np.flatnonzero(s >= 0)
     ss = s[idx]
@@ -443,7 +497,7 @@ def _lbg(
         while c.shape[0] < k:
             t0 = time.perf_counter()
             kc = c.shape[0]
-            labels, c, made = _split(cl, labels, c, counts, sse, min(kc, k - kc), rng)
+            labels, c, made = _split(cl, labels, c, counts, sse, min(kc, k - kc), rng, device=dev)
             if made == 0:
                 raise ValueError(f"k={k} is larger than the number of distinct points ({kc})")
             t_split += time.perf_counter() - t0
@@ -536,7 +590,7 @@ def refine(
     chosen &= counts >= 2 * MIN_POINTS_PER_PATCH
     if not chosen.any():
         return part
-    labels, c, made = _split(lo.cl, lo.labels, c, counts, np.where(chosen, sse, 0.0), int(chosen.sum()), lo.rng)
+    labels, c, made = _split(lo.cl, lo.labels, c, counts, np.where(chosen, sse, 0.0), int(chosen.sum()), lo.rng, device=lo.dev)
     return lo.lloyd(labels, c, max_iter, tol)
 
 
