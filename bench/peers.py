@@ -123,7 +123,12 @@ def _instant_meshes(pts, faces, T):
             ply = Path(tmp) / "in.ply"
             head = f"ply\nformat binary_little_endian 1.0\nelement vertex {len(pts)}\nproperty float x\nproperty float y\nproperty float z\nend_header\n"
             ply.write_bytes(head.encode() + pts.astype("<f4").tobytes())
-            v, F = pyinstantmeshes.remesh_file(str(ply), str(Path(tmp) / "out.obj"), **opts)
+            try:
+                v, F = pyinstantmeshes.remesh_file(str(ply), str(Path(tmp) / "out.obj"), **opts)
+            except RuntimeError as exc:
+                if "No faces found" not in str(exc):
+                    raise
+                raise RuntimeError("reads no point cloud: 'No faces found'") from None
     else:
         v, F = pyinstantmeshes.remesh(pts.astype(np.float32), faces.astype(np.int32), **opts)
     return np.asarray(v, np.float64), np.asarray(F, np.int64)

@@ -162,3 +162,4 @@ def test_bench_scripts_run_on_tiny_inputs(tmp_path):
     # point cloud), instead of a crash of its child process
     im = [r for r in peers if r["method"] == "Instant Meshes" and r["input"] == "bunny points"]
     assert all("failed" not in r or "crashed" not in r["failed"] for r in im)
+    assert all("No faces found" in r["failed"] for r in im if "failed" in r)
