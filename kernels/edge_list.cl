@@ -1,14 +1,15 @@
-// The point neighbourhood graph's undirected edges (surface.edge_list) from
-// its directed ones, without sorting all n k of them: work-item i owns the
-// edges {i, j}, j > i, that it lists, in ascending j (each at its rank);
-// an edge it lists to a j < i is j's, unless j does not list it back.  The
-// neighbours are the exact k nearest at dist (float32 of the float64
-// distances: a strict order between two of them holds in float64 too), dk
-// each point's k-th distance, and ok is symmetric where both ends list the
-// edge (graph_edges.cl's test is).  nb[i * k + c] is point i's c-th neighbour, ok[i * k + c] whether
-// that edge stands.  fwd[i * k + t]: the owned j, ascending,
-// then n.  back[i * k + c]: j where {j, i} is owned by i all the same
-// (j < i and j does not list i), else n.
+// The point neighbourhood graph's undirected edges (surface.graph_edge_list)
+// from its directed ones, without sorting all n k of them.  Work-item i owns
+// the edges {i, j}, j > i, that it lists, in ascending j (each at its rank);
+// an edge it lists to a j < i is j's, unless j does not list it back.
+//
+// nb[i * k + c] is point i's c-th neighbour, ok[i * k + c] whether that edge
+// stands, dist[i * k + c] its length (float32 of the float64 distances: a
+// strict order between two of them holds in float64 too) and dk[i] point
+// i's k-th distance.  The neighbours are the exact k nearest, and ok is
+// symmetric where both ends list an edge (graph_edges.cl's test is).
+// fwd[i * k + t]: the j that i owns, ascending, then n.  back[i * k + c]: j
+// where {j, i} is i's all the same (j < i, and j does not list i), else n.
 
 #define EDGE_LIST_MAX_K 64
 

@@ -57,11 +57,12 @@ LOCAL_SIZE = {
     ("graph_edges", "cpu"): 64,
     ("graph_edges", "gpu"): 64,
     ("edge_list", "cpu"): 64,
+    ("edge_list", "gpu"): 64,
+    # one patch a work-group on a CPU: the first splits have one or two
     ("patch_covariance", "cpu"): 1,
     ("patch_covariance", "gpu"): 64,
     ("two_means", "cpu"): 1,
     ("two_means", "gpu"): 64,
-    ("edge_list", "gpu"): 64,
     ("fit_quadrics", "cpu"): 16,
     ("fit_quadrics", "gpu"): 64,
     ("fold_check", "cpu"): 64,

@@ -193,12 +193,13 @@ def repair_normals(normals: np.ndarray, nb: np.ndarray, agree: float = 0.7, shar
 STEEP_MIN = 0.35
 
 
-#: Neighbours a point may list for :func:`edge_list`'s kernel (``EDGE_LIST_MAX_K`` there).
+#: Neighbours a point may list for :func:`graph_edge_list`'s kernel (``EDGE_LIST_MAX_K`` in kernels/edge_list.cl).
 EDGE_LIST_MAX_K = 64
 
 
 def edge_list_reference(nb: np.ndarray, ok: np.ndarray) -> np.ndarray:
-    """NumPy reference of :func:`edge_list`: the distinct undirected edges
+    """NumPy reference of :func:`graph_edge_list`'s ``kernels/edge_list.cl``
+    and its host part: the distinct undirected edges
     ``(E, 2)``, lower index first, sorted, of the directed edges from each
     point to its neighbours ``nb (n, k)`` where ``ok (n, k)``."""
     n = nb.shape[0]
