@@ -296,9 +296,9 @@ class _SplitKernels:
         order = np.argsort(ss.astype(np.uint16) if m <= 65536 else ss, kind="stable")
         self.at = idx[order]
         self.slot = ss[order]
-        self.start = np.r_[0, np.cumsum(np.bincount(ss, minlength=m))].astype(np.int64)
+        start = np.r_[0, np.cumsum(np.bincount(ss, minlength=m))].astype(np.int64)
         self.bufs = [dev.to_device(cl.cols[d][self.at]) for d in range(3)]
-        self.start_buf = dev.to_device(self.start)
+        self.start_buf = dev.to_device(start)
         self.items = -(-m // dev.local_size("two_means")) * dev.local_size("two_means")
 
     def axes(self, c: np.ndarray) -> np.ndarray:
