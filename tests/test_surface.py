@@ -355,6 +355,61 @@ def test_fit_kernel_matches_the_numpy_reference(cl_device):
         assert np.linalg.norm(x1 - x0, axis=1).max() > 1e-3
 
 
+def test_nearest_kernel_matches_the_kdtree(cl_device):
+    """kernels/nearest.cl (SampleGrid) against the KD-tree, on every device
+    with float64: a single range view (its cells grown to the cap), a thin
+    plate, a flat grid of samples (ties, and a box with no depth),
+    duplicate points and a cloud of five.  Where the grid answers, its
+    sample is as near as the tree's, and the lowest index of those as near;
+    near the surface it answers nearly always, far off it leaves the query
+    to the tree, and PointSurface.nearest gives the tree's distances."""
+    from scipy.spatial import cKDTree
+
+    from topoest_cl.surface import GRID_CELLS_PER_SAMPLE, NEAREST_DEVICE_MIN, SampleGrid
+
+    if not cl_device.has_fp64:
+        pytest.skip(f"{cl_device.info.label} has no float64")
+    rng = np.random.default_rng(11)
+    view = io.read_points(data_file("bun000.ply"))
+    # (shuffled: the samples' order is not the cells')
+    flat = np.c_[np.mgrid[0:60, 0:60].reshape(2, -1).T * 0.5, np.zeros(3600)][rng.permutation(3600)]
+    dup = np.r_[view[:3000], view[:400], view[:50]]
+    clouds = [view, shapes.thin_plate(20000, seed=3), flat, dup, rng.normal(size=(5, 3))]
+    for p in clouds:
+        tree = cKDTree(p)
+        sp = np.median(tree.query(p, 2)[0][:, 1])
+        grid = SampleGrid(p, 3.0 * sp, cl_device)
+        assert int(np.prod(grid.shape)) <= GRID_CELLS_PER_SAMPLE * len(p) + 27
+        diag = float(np.linalg.norm(np.ptp(p, axis=0)))
+        i = rng.integers(0, len(p), 3000)
+        near = p[i] + rng.normal(0.0, 0.3 * sp, (3000, 3))
+        far = p[i[:500]] + rng.normal(0.0, 2.0 * diag, (500, 3))
+        # (on the flat grid: midway between four samples, some in other cells)
+        mid = p[i] + [0.25, 0.25, 0.0] if p is flat else p[i]
+        for q, at_least in ((p[i], 0.99), (near, 0.97), (far, 0.0), (mid, 0.99)):
+            got = grid.query(q)
+            ok = got >= 0
+            assert got.dtype == np.int64 and ok.mean() >= at_least, ok.mean()
+            d_ref = np.linalg.norm(p[tree.query(q)[1]] - q, axis=1)
+            np.testing.assert_array_equal(np.linalg.norm(p[got[ok]] - q[ok], axis=1), d_ref[ok])
+            # of the samples as near, the lowest index
+            tie = np.linalg.norm(p[None, :, :] - q[ok][:200, None, :], axis=2) == d_ref[ok][:200, None]
+            np.testing.assert_array_equal(got[ok][:200], np.argmax(tie, axis=1))
+        assert not (grid.query(far) >= 0).all() or len(p) == 5
+    # the duplicates' rows: their lowest index, which the tree need not give
+    grid = SampleGrid(dup, 0.01, cl_device)
+    assert (grid.query(view[:400]) == np.arange(400)).all()
+    # a flat box: one cell deep
+    assert SampleGrid(flat, 1.5, cl_device).shape[2] == 1
+    # the surface asks the grid from NEAREST_DEVICE_MIN queries on, the tree where it cannot tell
+    s = PointSurface(view, point_normals(view), device=cl_device)
+    q = np.r_[view[:NEAREST_DEVICE_MIN] + 1e-4, view[:10] + 1.0]
+    got = s.nearest(q)
+    assert isinstance(s._grid, SampleGrid)
+    s.nearest_kernel = False
+    np.testing.assert_array_equal(np.linalg.norm(view[got] - q, axis=1), np.linalg.norm(view[s.nearest(q)] - q, axis=1))
+
+
 @pytest.mark.parametrize("name", ["stanford-bunny.obj", "rocker-arm.obj", "fandisk.obj"])
 def test_oriented_normals_agree_with_the_input_mesh(name):
     """The PCA normals oriented along the graph: within each region every

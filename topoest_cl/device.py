@@ -73,6 +73,8 @@ LOCAL_SIZE = {
     ("rest_lengths", "gpu"): 64,
     ("sheet_variation", "cpu"): 64,
     ("sheet_variation", "gpu"): 64,
+    ("nearest_sample", "cpu"): 64,
+    ("nearest_sample", "gpu"): 64,
 }
 
 #: Points handled by one work-item of the assignment kernel (float16 lanes).

@@ -12,6 +12,7 @@ perpendicular projection onto it.
 from __future__ import annotations
 
 import functools
+import threading
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -344,6 +345,91 @@ def fit_quadrics(points: np.ndarray, normals: np.ndarray, queries: np.ndarray, n
     return fit
 
 
+#: Queries from which :meth:`PointSurface.nearest` asks the device grid
+#: (measured here on the bunny, 36k samples: 100 queries 90 against 81 us
+#: from the KD-tree, 460 133 against 329 us, 4,500 1.3 against 3.3 ms).
+NEAREST_DEVICE_MIN = 128
+
+#: Grid cells per sample at most (the cell grows where the samples' box
+#: would need more: a single range view's).  Bunny, 460 and 4,500 queries
+#: near the surface: at most 4 a sample, 387 us and 1.5 ms; 16, 196 us and
+#: 0.9 ms; 64, 189 us and 0.8 ms, but twice the time to build.
+GRID_CELLS_PER_SAMPLE = 16
+
+
+class SampleGrid:
+    """The samples ``points (n, 3)`` in a uniform grid on the device, for the
+    exact nearest sample of many queries (``kernels/nearest.cl``; float64,
+    so only on a device with it).  Cells are ``cell`` across (about three
+    nearest-neighbour distances serve best), or larger where the box would
+    hold over :data:`GRID_CELLS_PER_SAMPLE` cells a sample."""
+
+    def __init__(self, points: np.ndarray, cell: float, device: "_device.Device | str | None" = None):
+        from . import device as _device
+
+        self.dev = _device.get_device(device)
+        p = np.asarray(points, np.float64)
+        n = p.shape[0]
+        self.origin = p.min(axis=0)
+        extent = np.maximum(p.max(axis=0) - self.origin, 0.0)
+        # at least the cell that fills the cap over the box's extended sides
+        # (a flat sample has one or two), and the box's largest side / 2^20
+        # (cell coordinates stay ints)
+        wide = extent[extent > 0]
+        fill = float((np.prod(wide) / (GRID_CELLS_PER_SAMPLE * n)) ** (1.0 / wide.size)) if wide.size else 0.0
+        cell = max(float(cell), fill, float(extent.max()) / 2.0 ** 20, 1e-300)
+        while True:
+            self.inv_cell = 1.0 / cell
+            ci = np.floor((p - self.origin) * self.inv_cell).astype(np.int64)
+            self.shape = ci.max(axis=0) + 1
+            if int(np.prod(self.shape)) <= GRID_CELLS_PER_SAMPLE * n + 27:
+                break
+            cell *= 1.25
+        self.cell = cell
+        gx, gy, gz = (int(g) for g in self.shape)
+        lin = (ci[:, 0] * gy + ci[:, 1]) * gz + ci[:, 2]
+        order = np.argsort(lin, kind="stable")
+        start = np.zeros(gx * gy * gz + 1, np.int64)
+        np.cumsum(np.bincount(lin, minlength=gx * gy * gz), out=start[1:])
+        ps = p[order]
+        dev = self.dev
+        self._bufs = [dev.to_device(np.ascontiguousarray(ps[:, j])) for j in range(3)] + [
+            dev.to_device(order.astype(np.int32)), dev.to_device(start.astype(np.int32))]
+        self._cap = 0
+        self._kernel = None
+        self._lock = threading.Lock()
+
+    def query(self, queries: np.ndarray) -> np.ndarray:
+        """Index ``(Q,)`` of the sample nearest each query ``(Q, 3)``, -1 where
+        the grid cannot tell for sure (farther from the samples than a cell
+        or so: ask a KD-tree there)."""
+        q = np.ascontiguousarray(queries, np.float64)
+        nq = q.shape[0]
+        out = np.empty(nq, np.int32)
+        if nq == 0:
+            return out.astype(np.int64)
+        dev = self.dev
+        with self._lock:
+            if nq > self._cap:
+                # the query and answer buffers grow by doubling, with one
+                # bound kernel for all calls (setting its 16 arguments each
+                # call cost more than the search at a few hundred queries)
+                if self._kernel is not None:
+                    dev.release("nearest", "nearest_sample", self._kernel)
+                self._cap = max(2 * self._cap, nq, 1024)
+                self._qb, self._ob = dev.empty(24 * self._cap), dev.empty(4 * self._cap)
+                gx, gy, gz = (np.int32(g) for g in self.shape)
+                self._kernel = dev.bound("nearest", "nearest_sample", *self._bufs, gx, gy, gz, *(np.float64(o) for o in self.origin),
+                                         np.float64(self.cell), np.float64(self.inv_cell), self._qb, np.int32(0), self._ob)
+            k = self._kernel
+            dev.write(self._qb, q)
+            k.set_arg(k.num_args - 2, np.int32(nq))
+            ls = dev.local_size("nearest_sample")
+            dev.launch(k, "nearest_sample", -(-nq // ls) * ls)
+            dev.read(self._ob, out)
+        return out.astype(np.int64)
+
+
 def _workers(queries: int, k: int) -> int:
     """Threads for a KD-tree query of ``queries`` points, ``k`` neighbours
     each: they pay from about 2,000 neighbours in all (measured here on the
@@ -378,6 +464,9 @@ class PointSurface(Surface):
         #: fits on the device (``kernels/fit.cl``); False: the NumPy reference
         self.fit_kernel = True
         self._resident: dict = {}
+        #: nearest samples from the device (``kernels/nearest.cl``); False: the KD-tree
+        self.nearest_kernel = True
+        self._grid: "SampleGrid | bool | None" = None
 
     def restrict(self, keep: np.ndarray) -> "PointSurface":
         return PointSurface(self.points[keep], self.normals[keep], tangent_cut=self.tangent_cut, device=self.device)
@@ -590,9 +679,30 @@ class PointSurface(Surface):
         return (*self._evaluate(q, t[:, 0:3], t[:, 3:6], t[:, 6:9], t[:, 9:12], t[:, 12:18], t[:, 18]), idx)
 
     def nearest(self, queries: np.ndarray) -> np.ndarray:
-        """Index ``(Q,)`` of the input point nearest each query ``(Q, 3)``."""
+        """Index ``(Q,)`` of the input point nearest each query ``(Q, 3)``:
+        from :class:`SampleGrid` on the device for :data:`NEAREST_DEVICE_MIN`
+        queries or more (where the device has float64), else, and where the
+        grid cannot tell, from the KD-tree."""
         q = np.asarray(queries, np.float64)
-        return self.tree.query(q, workers=_workers(len(q), 1))[1]
+        grid = self._sample_grid() if len(q) >= NEAREST_DEVICE_MIN else None
+        if grid is None:
+            return self.tree.query(q, workers=_workers(len(q), 1))[1]
+        out = grid.query(q)
+        ask = np.flatnonzero(out < 0)
+        if ask.size:
+            out[ask] = self.tree.query(q[ask], workers=_workers(ask.size, 1))[1]
+        return out
+
+    def _sample_grid(self) -> "SampleGrid | None":
+        """The samples' :class:`SampleGrid`, built on first use (None: the
+        KD-tree alone, ``nearest_kernel`` off or no float64 on the device)."""
+        if self._grid is None:
+            from . import device as _device
+
+            dev = _device.get_device(self.device)
+            # (spacing: the 8th neighbour's distance, about 3 nearest ones)
+            self._grid = SampleGrid(self.points, 0.5 * float(np.median(self.spacing)), dev) if dev.has_fp64 else False
+        return self._grid if self.nearest_kernel and self._grid is not False else None
 
     def fit_rows(self, idx: np.ndarray) -> np.ndarray:
         """Quadric fits ``(Q, 19)`` at input points ``idx``: centre, e1, e2,
