@@ -1519,13 +1519,22 @@ def adapt(
         slide = None
         if on_data_border.any():
             bn = _border_neighbours(border_edges, len(x))
+            # each node's line, kept while the node stays where it was found
+            # (a node asks every round it is a candidate: bunny points, K =
+            # 1,500: 13 searches a call, 8 with the cache, of 1-7 nodes)
+            line_at = np.full((len(x), 3), np.nan)
+            line_p0, line_d = np.zeros((len(x), 3)), np.zeros((len(x), 3))
 
             def onto_border(xc: np.ndarray, ids: np.ndarray, q: np.ndarray) -> np.ndarray:
                 # onto the data's border line, found once at the node (a
                 # search per candidate cost 30-50 ms at the bunny's K = 1,500),
                 # never past half-way to a border neighbour (the order along
                 # the border stays)
-                p0, d = surface.border_line(xc[ids] + centre)
+                new = ids[~(line_at[ids] == xc[ids]).all(axis=1)]
+                if new.size:
+                    line_p0[new], line_d[new] = surface.border_line(xc[new] + centre)
+                    line_at[new] = xc[new]
+                p0, d = line_p0[ids], line_d[ids]
                 rel = q - (p0 - centre)[None]
                 out = (p0 - centre)[None] + np.einsum("cmj,mj->cm", rel, d)[..., None] * d[None]
                 for side in (0, 1):
