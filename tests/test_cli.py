@@ -158,6 +158,9 @@ def test_bench_scripts_run_on_tiny_inputs(tmp_path):
     peers = json.loads((out / "peers.json").read_text())
     ours = [r for r in peers if r["method"] == "topoest_cl"]
     assert ours and all(r["manifold"] and r["oriented"] for r in ours)
+    # our k is set for the target's face count, and the table says which
+    assert all(isinstance(r["k"], int) for r in ours)
+    assert all(f"topoest_cl (k = {r['k']})" in (out / "peers.md").read_text() for r in ours)
     # a peer that refuses the input says why (Instant Meshes' wheel reads no
     # point cloud), instead of a crash of its child process
     im = [r for r in peers if r["method"] == "Instant Meshes" and r["input"] == "bunny points"]
