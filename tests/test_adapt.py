@@ -385,6 +385,87 @@ def test_sliver_pass_lifts_the_smallest_angles(bunny_points):
     assert (probes_against(b.vertices, n0) >= 3).all() and (probes_against(a.vertices, n1) <= 1).all()
 
 
+def _sliver_case(rng, fan_mesh, c=27):
+    """Candidate moves of 40 nodes of the sphere's fan mesh, as the sliver
+    pass makes them, some next to a neighbour (a needle of a triangle) or on
+    it (an edge of no length: no normal), some turned over, and every fifth
+    pair free of its reference."""
+    x, f, _ = fan_mesh
+    ids = rng.choice(len(x), 40, replace=False)
+    corners = f.reshape(-1)
+    order = np.argsort(corners, kind="stable")
+    ptr = np.r_[0, np.cumsum(np.bincount(corners, minlength=len(x)))]
+    cnt = ptr[ids + 1] - ptr[ids]
+    start = np.cumsum(cnt) - cnt
+    slot = np.repeat(ptr[ids] - start, cnt) + np.arange(cnt.sum())
+    pf, pc = order[slot] // 3, order[slot] % 3
+    edge = np.linalg.norm(x[f[:, 0]] - x[f[:, 1]], axis=1).mean()
+    pq = x[ids][None] + rng.normal(0.0, 0.3 * edge, (c, len(ids), 3))
+    nb = x[f[pf[start[:10]], (pc[start[:10]] + 1) % 3]]
+    pq[0, :5] = nb[:5]  # onto a neighbour
+    pq[0, 5:10] = nb[5:] + 1e-7 * (x[ids[5:10]] - nb[5:])  # next to it
+    pq[1, 10:15] = x[ids[10:15]] + 3.0 * edge * rng.normal(size=(5, 3))  # far: turned over
+    nrm = x / np.linalg.norm(x, axis=1, keepdims=True)
+    nq = np.broadcast_to(nrm[ids], pq.shape) + rng.normal(0.0, 0.2, pq.shape)
+    fn = np.cross(x[f[:, 1]] - x[f[:, 0]], x[f[:, 2]] - x[f[:, 0]])
+    free = np.arange(pf.size) % 5 != 0
+    return pq, nq, x[f[pf]], nrm[f[pf]], fn[pf], pc, free, start
+
+
+def test_sliver_score_kernel_matches_numpy_reference(cl_device, fan_mesh):
+    """kernels/slivers.cl against adapt.sliver_scores_reference, on every
+    device with float64: the same scores, to the last bit but for the
+    arccos's (an ulp), and exactly where a move is refused (-1: turned over,
+    or an edge of no length); calls of other sizes reuse and grow the buffers."""
+    from topoest_cl.adapt import SliverScores, sliver_scores_reference
+
+    if not cl_device.has_fp64:
+        pytest.skip(f"{cl_device.info.label} has no float64")
+    rng = np.random.default_rng(8)
+    scorer = SliverScores(cl_device)
+    for c in (27, 5, 60):
+        case = _sliver_case(rng, fan_mesh, c)
+        ref = sliver_scores_reference(*case)
+        got = scorer(*case)
+        assert got.shape == ref.shape == (c, 40)
+        np.testing.assert_allclose(got, ref, rtol=1e-15, atol=0)
+        assert ((ref == -1.0) == (got == -1.0)).all()
+        # refused moves, needles and the usual angles all occurred
+        assert (ref[0, :5] == -1.0).all() and (0 < ref).any() and (ref[ref > 0] < 1e-3).any() and (ref > 10).mean() > 0.5
+        assert (got == ref).mean() > 0.9
+
+
+def test_sliver_pass_is_the_same_with_the_kernel(bunny_points):
+    """The sliver pass with its scores from kernels/slivers.cl moves the same
+    nodes to the same places as with the NumPy reference (bunny points, K =
+    800: the pass moves 14 nodes there)."""
+    import topoest_cl.adapt as A
+    from topoest_cl.device import get_device
+
+    dev = get_device()
+    if not dev.has_fp64:
+        pytest.skip("no float64 on the default device")
+    calls = []
+    orig = A._relax_slivers
+
+    def spy(*a, **kw):
+        calls.append((a, kw))
+        return orig(*a, **kw)
+
+    r = estimate(bunny_points, 800, adapt_iterations=0)
+    A._relax_slivers = spy
+    try:
+        adapt(r.vertices, r.faces, PointSurface(bunny_points, point_normals(bunny_points)))
+    finally:
+        A._relax_slivers = orig
+    (a, kw), = calls
+    assert isinstance(kw["scorer"], A.SliverScores)
+    with_kernel = orig(*a, **kw)
+    without = orig(*a, **{**kw, "scorer": None})
+    assert with_kernel[1] == without[1] > 5
+    np.testing.assert_array_equal(with_kernel[0], without[0])
+
+
 def test_batched_steps_match_step_by_step(bunny_points, monkeypatch):
     """Steps run in batches without reading the fold flags in between; a
     batch with a fold left over runs again step by step.  At K = 100 folds

@@ -975,7 +975,71 @@ def _snap_to_border(x: np.ndarray, nrm: np.ndarray, f: np.ndarray, ref: np.ndarr
     return x, nrm, 0
 
 
-def _relax_slivers(x, f, onrm, ref, indptr, nbr, on_border, project, target: float, stuck=None, rounds: int = 20, slide=None):
+def sliver_scores_reference(pq: np.ndarray, nq: np.ndarray, corners: np.ndarray, corner_normals: np.ndarray, ref: np.ndarray,
+                            moving: np.ndarray, free: np.ndarray, start: np.ndarray) -> np.ndarray:
+    """The sliver pass's score of each candidate move ``(C, N)``: candidates
+    ``pq``, their normals ``nq`` ``(C, N, 3)`` for N nodes, whose triangles
+    come as (node, triangle) pairs grouped by node (node j's from
+    ``start[j]``), each with its corners ``(P, 3, 3)``, their oriented
+    normals ``(P, 3, 3)``, its reference normal ``ref (P, 3)``, the node's
+    corner ``moving (P,)`` and ``free (P,) bool`` where the reference
+    holds.  A node's score is the smallest angle (degrees) of its
+    triangles with the corner moved, -1 where one turns against its
+    reference (if free) or against its corners' summed normals.
+    ``kernels/slivers.cl`` computes the same."""
+    rows = np.arange(moving.size)
+    owner = np.repeat(np.arange(len(start)), np.diff(np.r_[start, moving.size]))
+    tri = np.broadcast_to(corners, (len(pq),) + corners.shape).copy()
+    tri[:, rows, moving] = pq[:, owner]
+    nsum = np.broadcast_to(corner_normals, tri.shape).copy()
+    nsum[:, rows, moving] = nq[:, owner]
+    u, w = tri[..., 1, :] - tri[..., 0, :], tri[..., 2, :] - tri[..., 0, :]
+    fn = _cross(u, w)
+    score = _min_angles(tri)
+    score[(((fn * ref[None]).sum(axis=2) <= 0) & free) | ((fn * nsum.sum(axis=2)).sum(axis=2) <= 0)] = -1.0
+    return np.minimum.reduceat(score, start, axis=1)
+
+
+class SliverScores:
+    """:func:`sliver_scores_reference` on a device with float64
+    (``kernels/slivers.cl``): one launch and two writes a round, in place of
+    some 40 NumPy calls (bunny points, K = 1,500: 13 rounds a call)."""
+
+    def __init__(self, dev: "_device.Device"):
+        self.dev = dev
+        self._cap = (0, 0, 0)
+        self._kernel = None
+
+    def __call__(self, pq, nq, corners, corner_normals, ref, moving, free, start) -> np.ndarray:
+        dev = self.dev
+        c, n = pq.shape[:2]
+        p = moving.size
+        cand = np.concatenate([pq, nq], axis=2)
+        tri = np.concatenate([corners.reshape(p, 9), corner_normals.reshape(p, 9), ref], axis=1)
+        ints = np.concatenate([moving, free, start, [p]]).astype(np.int32)
+        need = (c * n, p, ints.size)
+        if any(a > b for a, b in zip(need, self._cap)):
+            if self._kernel is not None:
+                dev.release("slivers", "sliver_scores", self._kernel)
+            self._cap = tuple(max(2 * b, a, 64) for a, b in zip(need, self._cap))
+            self._cb, self._tb, self._ib, self._sb = (dev.empty(8 * 6 * self._cap[0]), dev.empty(8 * 21 * self._cap[1]), dev.empty(4 * self._cap[2]),
+                                                      dev.empty(8 * self._cap[0]))
+            self._kernel = dev.bound("slivers", "sliver_scores", self._cb, self._tb, self._ib, np.int32(0), np.int32(0), np.int32(0), self._sb)
+        import pyopencl as cl
+
+        k = self._kernel
+        # (writes that do not wait: 31 us each here; the arrays live until
+        # the read, which waits for them)
+        for buf, a in ((self._cb, cand), (self._tb, tri), (self._ib, ints)):
+            cl.enqueue_copy(dev.queue, buf, a, is_blocking=False)
+        for i, v in ((3, p), (4, n), (5, c)):
+            k.set_arg(i, np.int32(v))
+        ls = dev.local_size("sliver_scores")
+        dev.launch(k, "sliver_scores", -(-(c * n) // ls) * ls)
+        return dev.read(self._sb, np.empty((c, n)))
+
+
+def _relax_slivers(x, f, onrm, ref, indptr, nbr, on_border, project, target: float, stuck=None, rounds: int = 20, slide=None, scorer=None):
     """Nodes of triangles with an angle below ``target`` degrees (left by the
     springs: a node stopped by the fold guard, two junctions close together
     on a sharp bend) each try a few moves in their tangent plane (towards
@@ -991,7 +1055,8 @@ def _relax_slivers(x, f, onrm, ref, indptr, nbr, on_border, project, target: flo
     (positions ``(V, 3)``, node ids ``(m,)``, candidates ``(C, m, 3)`` ->
     ``(C, m, 3)``, NaN where none): where the border band meets the old
     border the springs leave thin faces (bunny points, K = 800, seed 4:
-    17.8 degrees without).
+    17.8 degrees without).  ``scorer``: the candidates' scores on a device
+    (:class:`SliverScores`; None: :func:`sliver_scores_reference`).
     Returns positions, the number of nodes moved and of faces turned over."""
     x, onrm = x.copy(), onrm.copy()
     n = len(x)
@@ -1042,17 +1107,7 @@ def _relax_slivers(x, f, onrm, ref, indptr, nbr, on_border, project, target: flo
             pb, nb_ = project(np.where(np.isnan(qb), 0.0, qb))
             nb_ *= np.where((nb_ * np.repeat(onrm[ids[sb]][None], len(pq), axis=0).reshape(-1, 3)).sum(axis=1) < 0, -1.0, 1.0)[:, None]
             pq[:, sb], nq[:, sb] = pb.reshape(len(pq), -1, 3), nb_.reshape(len(pq), -1, 3)
-        # each candidate's triangles, the moving corner replaced
-        rows = np.arange(pf.size)
-        tri = np.broadcast_to(x[f[pf]], (len(pq),) + (pf.size, 3, 3)).copy()
-        tri[:, rows, pc] = pq[:, owner]
-        nsum = np.broadcast_to(onrm[f[pf]], tri.shape).copy()
-        nsum[:, rows, pc] = nq[:, owner]
-        u, w = tri[..., 1, :] - tri[..., 0, :], tri[..., 2, :] - tri[..., 0, :]
-        fn = _cross(u, w)
-        score = _min_angles(tri)
-        score[(((fn * ref[pf][None]).sum(axis=2) <= 0) & ~folded0[pf]) | ((fn * nsum.sum(axis=2)).sum(axis=2) <= 0)] = -1.0
-        score = np.minimum.reduceat(score, start, axis=1)  # (C, N)
+        score = (scorer or sliver_scores_reference)(pq, nq, x[f[pf]], onrm[f[pf]], ref[pf], pc, ~folded0[pf], start)
         score[lost] = -1.0
         best = score.argmax(axis=0)
         keep = score[best, np.arange(ids.size)] > w0
@@ -1547,7 +1602,9 @@ def adapt(
             # neighbours' chord too cost the bunny points at K = 1,500 65 ms
             # more and left a 14.1 degree face instead of 19.7)
             slide = (on_data_border & (bn[:, 1] >= 0), onto_border)
-        x, slivers, turned = _relax_slivers(x, f, nrm, ref, indptr, nbr, on_border, project_once, sliver_deg, stuck, slide=slide)
+        dev = _device.get_device(device) if use_kernel else None
+        scorer = SliverScores(dev) if dev is not None and dev.has_fp64 else None
+        x, slivers, turned = _relax_slivers(x, f, nrm, ref, indptr, nbr, on_border, project_once, sliver_deg, stuck, slide=slide, scorer=scorer)
         unfolded += turned
         timings["slivers"] = time.perf_counter() - t0
     else:

@@ -75,6 +75,8 @@ LOCAL_SIZE = {
     ("sheet_variation", "gpu"): 64,
     ("nearest_sample", "cpu"): 64,
     ("nearest_sample", "gpu"): 64,
+    ("sliver_scores", "cpu"): 32,
+    ("sliver_scores", "gpu"): 64,
 }
 
 #: Points handled by one work-item of the assignment kernel (float16 lanes).
