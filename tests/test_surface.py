@@ -355,6 +355,27 @@ def test_fit_kernel_matches_the_numpy_reference(cl_device):
         assert np.linalg.norm(x1 - x0, axis=1).max() > 1e-3
 
 
+def test_restricted_mesh_has_the_edges_of_its_faces():
+    """MeshSurface.restrict takes the kept faces' edges from the mesh's own
+    (no second edges_of): the same edges, face counts and corner edges as
+    edges_of of the restricted faces, for the bunny's outliers dropped
+    (1,113 vertices no face uses), a tenth of the vertices and nine tenths."""
+    from topoest_cl.normals import mesh_normals
+    from topoest_cl.pipeline import _drop_outliers
+    from topoest_cl.topology import edges_of
+
+    v, f = io.read_mesh(data_file("stanford-bunny.obj"))
+    s = MeshSurface(v, f, mesh_normals(v, f))
+    rng = np.random.default_rng(2)
+    for keep in (_drop_outliers(s, 100), rng.random(len(v)) > 0.1, rng.random(len(v)) > 0.9):
+        r = s.restrict(keep)
+        e, c, corner = edges_of(r.faces)
+        np.testing.assert_array_equal(r.edges, e)
+        np.testing.assert_array_equal(r._edge_faces, c)
+        np.testing.assert_array_equal(r._corner_edges, corner)
+        assert (r.border(np.arange(len(r.points))) == np.isin(np.arange(len(r.points)), e[c == 1])).all()
+
+
 def test_nearest_kernel_matches_the_kdtree(cl_device):
     """kernels/nearest.cl (SampleGrid) against the KD-tree, on every device
     with float64: a single range view (its cells grown to the cap), a thin
