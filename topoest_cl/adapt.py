@@ -960,12 +960,16 @@ def _snap_to_border(x: np.ndarray, nrm: np.ndarray, f: np.ndarray, ref: np.ndarr
         return x, nrm, 0
     p, pn = project(p)
     move = np.ones(idx.size, bool)
+    # only the faces round the nodes can stop them
+    near = np.zeros(len(x), bool)
+    near[idx] = True
+    fs = np.flatnonzero(near[f].any(axis=1))
     for _ in range(rounds):
         xn = x.copy()
         xn[idx[move]] = p[move]
-        turned = (_face_normals(xn, f) * ref).sum(axis=1) <= 0
+        turned = (_face_normals(xn, f[fs]) * ref[fs]).sum(axis=1) <= 0
         bad = np.zeros(len(x), bool)
-        bad[f[turned].reshape(-1)] = True
+        bad[f[fs[turned]].reshape(-1)] = True
         if not (bad[idx] & move).any():
             nn = nrm.copy()
             sign = np.where((pn[move] * nrm[idx[move]]).sum(axis=1) < 0, -1.0, 1.0)[:, None]
@@ -1130,7 +1134,8 @@ def _relax_slivers(x, f, onrm, ref, indptr, nbr, on_border, project, target: flo
         ang[loc] = np.where(_against(_face_normals(x, f[loc]), f[loc], onrm), -1.0, triangle_angles(x, f[loc]).min(axis=1))
         moved_any[sel] = True
     # turned against their reference (for stuck faces: the fan mesh's normal)
-    turned = int((folded0 & ((_face_normals(x, f) * ref).sum(axis=1) <= 0)).sum())
+    t0 = np.flatnonzero(folded0)
+    turned = int(((_face_normals(x, f[t0]) * ref[t0]).sum(axis=1) <= 0).sum())
     return x, int(moved_any.sum()), turned
 
 
@@ -1334,7 +1339,8 @@ def _flatten_steep(x, f, nrm, ref, indptr, nbr, on_border, project, normal_at, n
         steep[loc] = _steep_below(tl, np.take(node_normals, f[loc], axis=0), normal_at, steep_cos)
         against_now[loc] = _against_corners(np.take(node_normals, f[loc], axis=0), _unit_normals(tl))
         moved[sel] = True
-    turned = int((flagged0 & ((_face_normals(x, f) * ref).sum(axis=1) <= 0)).sum()) if moved.any() else 0
+    t0 = np.flatnonzero(flagged0)
+    turned = int(((_face_normals(x, f[t0]) * ref[t0]).sum(axis=1) <= 0).sum()) if moved.any() else 0
     return x, nrm, moved, turned
 
 
