@@ -466,6 +466,37 @@ def test_sliver_pass_is_the_same_with_the_kernel(bunny_points):
     np.testing.assert_array_equal(with_kernel[0], without[0])
 
 
+def test_orientation_found_beside_the_device_loop(fan_mesh, monkeypatch):
+    """On a surface just made, the data's oriented normals are found in a
+    thread while the device runs the steps (one thread, none once they are
+    known): the call ends with them found, and with the same mesh as on a
+    surface that had them before."""
+    import threading
+
+    import topoest_cl.adapt as A
+
+    started = []
+
+    class Spy(threading.Thread):
+        def start(self):
+            # (the KD-tree's worker threads start here too)
+            if getattr(self._target, "__name__", "") == "oriented_normals":
+                started.append(self._target)
+            super().start()
+
+    monkeypatch.setattr(A.threading, "Thread", Spy)
+    x, f, s = fan_mesh
+    fresh = PointSurface(s.points, s.normals)
+    assert not fresh.has_oriented_normals
+    a = adapt(x, f, fresh)
+    assert fresh.has_oriented_normals and started == [fresh.oriented_normals]
+    np.testing.assert_array_equal(fresh.oriented_normals()[0], s.oriented_normals()[0])
+    b = adapt(x, f, fresh)
+    assert len(started) == 1
+    np.testing.assert_array_equal(a.vertices, b.vertices)
+    np.testing.assert_array_equal(a.against, b.against)
+
+
 def test_batched_steps_match_step_by_step(bunny_points, monkeypatch):
     """Steps run in batches without reading the fold flags in between; a
     batch with a fold left over runs again step by step.  At K = 100 folds

@@ -58,6 +58,7 @@ not on there; put back across, the faces round them face the right way.
 
 from __future__ import annotations
 
+import threading
 import time
 from dataclasses import dataclass, field
 
@@ -1478,6 +1479,14 @@ def adapt(
     v = np.zeros_like(x)
     disp = np.zeros(int(iterations))
     reverted = 0
+    # the data's oriented normals (found once per surface, for the last
+    # checks) are found while the device runs the steps and the host waits
+    # for it (bunny points, K = 800 and 1,500, on a surface just made: the
+    # call 6-9 % shorter, medians)
+    orienting = None
+    if steps is not None and not is_mesh and hasattr(surface, "oriented_normals") and not getattr(surface, "has_oriented_normals", True):
+        orienting = threading.Thread(target=surface.oriented_normals, daemon=True)
+        orienting.start()
     t0 = time.perf_counter()
     pb = progress.bar(int(iterations), "adaptation")
 
@@ -1572,6 +1581,8 @@ def adapt(
         x, disp, reverted = steps.finish()
         nrm = steps.normals()
     pb.close()
+    if orienting is not None:
+        orienting.join()
     timings["iterations"] = time.perf_counter() - t0
     if on_data_border.any() and iterations:
         x, nrm, _ = _snap_to_border(x, nrm, f, ref, on_data_border, surface, centre, project_once)

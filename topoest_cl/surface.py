@@ -50,6 +50,11 @@ class Surface:
     def restrict(self, keep: np.ndarray) -> "Surface":
         raise NotImplementedError
 
+    @property
+    def has_oriented_normals(self) -> bool:
+        """Whether :meth:`oriented_normals` has been found already."""
+        return getattr(self, "_oriented", None) is not None
+
     def oriented_normals(self) -> tuple[np.ndarray, np.ndarray]:
         """The normals oriented along the graph (:func:`normals.orient_normals`,
         found once): ``(n, 3)`` and each point's region ``(n,)``, within which
