@@ -1007,13 +1007,19 @@ def sliver_scores_reference(pq: np.ndarray, nq: np.ndarray, corners: np.ndarray,
 
 class SliverScores:
     """:func:`sliver_scores_reference` on a device with float64
-    (``kernels/slivers.cl``): one launch and two writes a round, in place of
-    some 40 NumPy calls (bunny points, K = 1,500: 13 rounds a call)."""
+    (``kernels/slivers.cl``): three writes that do not wait, a launch and a
+    read a round, in place of some 40 NumPy calls (bunny points, K = 1,500:
+    13 rounds a call).  :meth:`release` hands the bound kernel back."""
 
     def __init__(self, dev: "_device.Device"):
         self.dev = dev
         self._cap = (0, 0, 0)
         self._kernel = None
+
+    def release(self) -> None:
+        if self._kernel is not None:
+            self.dev.release("slivers", "sliver_scores", self._kernel)
+            self._kernel, self._cap = None, (0, 0, 0)
 
     def __call__(self, pq, nq, corners, corner_normals, ref, moving, free, start) -> np.ndarray:
         dev = self.dev
@@ -1024,19 +1030,16 @@ class SliverScores:
         ints = np.concatenate([moving, free, start, [p]]).astype(np.int32)
         need = (c * n, p, ints.size)
         if any(a > b for a, b in zip(need, self._cap)):
-            if self._kernel is not None:
-                dev.release("slivers", "sliver_scores", self._kernel)
-            self._cap = tuple(max(2 * b, a, 64) for a, b in zip(need, self._cap))
+            cap = tuple(max(2 * b, a, 64) for a, b in zip(need, self._cap))
+            self.release()
+            self._cap = cap
             self._cb, self._tb, self._ib, self._sb = (dev.empty(8 * 6 * self._cap[0]), dev.empty(8 * 21 * self._cap[1]), dev.empty(4 * self._cap[2]),
                                                       dev.empty(8 * self._cap[0]))
             self._kernel = dev.bound("slivers", "sliver_scores", self._cb, self._tb, self._ib, np.int32(0), np.int32(0), np.int32(0), self._sb)
-        import pyopencl as cl
-
         k = self._kernel
-        # (writes that do not wait: 31 us each here; the arrays live until
-        # the read, which waits for them)
+        # (writes that do not wait: the arrays live until the read, which waits for them)
         for buf, a in ((self._cb, cand), (self._tb, tri), (self._ib, ints)):
-            cl.enqueue_copy(dev.queue, buf, a, is_blocking=False)
+            dev.write(buf, a, wait=False)
         for i, v in ((3, p), (4, n), (5, c)):
             k.set_arg(i, np.int32(v))
         ls = dev.local_size("sliver_scores")
@@ -1621,7 +1624,11 @@ def adapt(
             slide = (on_data_border & (bn[:, 1] >= 0), onto_border)
         dev = _device.get_device(device) if use_kernel else None
         scorer = SliverScores(dev) if dev is not None and dev.has_fp64 else None
-        x, slivers, turned = _relax_slivers(x, f, nrm, ref, indptr, nbr, on_border, project_once, sliver_deg, stuck, slide=slide, scorer=scorer)
+        try:
+            x, slivers, turned = _relax_slivers(x, f, nrm, ref, indptr, nbr, on_border, project_once, sliver_deg, stuck, slide=slide, scorer=scorer)
+        finally:
+            if scorer is not None:
+                scorer.release()
         unfolded += turned
         timings["slivers"] = time.perf_counter() - t0
     else:

@@ -322,8 +322,16 @@ class Device:
     def empty(self, nbytes: int) -> Any:
         return cl.Buffer(self.context, cl.mem_flags.READ_WRITE, size=max(int(nbytes), 4))
 
-    def write(self, buf: Any, array: np.ndarray) -> None:
-        cl.enqueue_copy(self.queue, buf, np.ascontiguousarray(array))
+    def write(self, buf: Any, array: np.ndarray, wait: bool = True) -> None:
+        """Copy ``array`` into ``buf``; ``wait=False`` returns at once (31 us
+        a copy here otherwise): the caller keeps ``array`` (contiguous, not
+        a temporary) alive until a later read or finish has waited for it."""
+        if wait:
+            cl.enqueue_copy(self.queue, buf, np.ascontiguousarray(array))
+        else:
+            if not array.flags.c_contiguous:
+                raise ValueError("an unwaited write needs a contiguous array, kept alive by the caller")
+            cl.enqueue_copy(self.queue, buf, array, is_blocking=False)
 
     def read(self, buf: Any, out: np.ndarray) -> np.ndarray:
         cl.enqueue_copy(self.queue, out, buf)

@@ -426,11 +426,9 @@ class SampleGrid:
                 gx, gy, gz = (np.int32(g) for g in self.shape)
                 self._kernel = dev.bound("nearest", "nearest_sample", *self._bufs, gx, gy, gz, *(np.float64(o) for o in self.origin),
                                          np.float64(self.cell), np.float64(self.inv_cell), self._qb, np.int32(0), self._ob)
-            import pyopencl as cl
-
             k = self._kernel
             # (a write that does not wait: q lives until the read, which waits for it)
-            cl.enqueue_copy(dev.queue, self._qb, q, is_blocking=False)
+            dev.write(self._qb, q, wait=False)
             k.set_arg(k.num_args - 2, np.int32(nq))
             ls = dev.local_size("nearest_sample")
             dev.launch(k, "nearest_sample", -(-nq // ls) * ls)
