@@ -706,7 +706,7 @@ class PointSurface(Surface):
             from . import device as _device
 
             dev = _device.get_device(self.device)
-            # (spacing: the 8th neighbour's distance, about 3 nearest ones)
+            # (spacing: the median distance of the 16 nearest, about 3 nearest-neighbour distances)
             self._grid = SampleGrid(self.points, 0.5 * float(np.median(self.spacing)), dev) if dev.has_fp64 else False
         return self._grid if self.nearest_kernel and self._grid is not False else None
 
