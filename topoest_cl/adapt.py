@@ -112,14 +112,27 @@ def edge_faces(face_edges: np.ndarray, n_edges: int) -> np.ndarray:
     """The faces on each edge ``(E, 2)``, -1 second on a border edge, from
     each face corner's edge ``(F, 3)`` (:func:`topology.edges_of`)."""
     fe = np.asarray(face_edges, np.int64).reshape(-1)
-    order = np.argsort(fe, kind="stable")
-    start = np.searchsorted(fe[order], np.arange(n_edges))
-    cnt = np.bincount(fe, minlength=n_edges)
+    # an edge's two lowest corners, as a stable sort of the corners by edge
+    # would give them first (bunny points, K = 1,500: 2.1 -> 0.7 ms)
+    corner = np.arange(fe.size)
+    first = np.full(n_edges, fe.size)
+    np.minimum.at(first, fe, corner)
+    other = corner != first[fe]
+    second = np.full(n_edges, fe.size)
+    np.minimum.at(second, fe[other], corner[other])
     out = np.full((n_edges, 2), -1, np.int64)
-    out[:, 0] = order[start] // 3
-    two = cnt > 1
-    out[two, 1] = order[start[two] + 1] // 3
+    out[:, 0] = first // 3
+    two = second < fe.size
+    out[two, 1] = second[two] // 3
     return out
+
+
+def vertex_faces(faces: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray]:
+    """Each node's face corners: the corner indices ``(3F,)`` grouped by
+    node, in face order (corner ``c`` is corner ``c % 3`` of face ``c //
+    3``), and the groups' CSR pointer ``(n + 1,)``."""
+    corners = np.asarray(faces, np.int64).reshape(-1)
+    return np.argsort(corners, kind="stable"), np.r_[0, np.cumsum(np.bincount(corners, minlength=n))]
 
 
 def csr_adjacency(n: int, edges: np.ndarray, rest: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -587,13 +600,14 @@ class _DeviceSteps:
     #: 2, and 1 the fastest by a few ms, one launch pair saved per step)
     blind_rounds = 1
 
-    def __init__(self, dev, spring: SpringKernel, f, ref, fixed, x, nrm, was, iterations: int, mesh=None, slot_faces=None):
+    def __init__(self, dev, spring: SpringKernel, f, ref, fixed, x, nrm, was, iterations: int, mesh=None, slot_faces=None, vf=None):
         """``mesh``: for an input mesh, its vertices ``(M, 3)`` (centred like
         ``x``), faces, oriented unit face normals and vertex -> face CSR
         (``ptr``, ``idx``); then nodes are projected onto it
         (``kernels/project_mesh.cl``) instead of onto quadric fits.
         ``slot_faces``: the faces on each CSR slot's edge ``(slots, 2)``
-        (:func:`edge_faces`), for :meth:`update_rest`."""
+        (:func:`edge_faces`), for :meth:`update_rest`; ``vf``:
+        :func:`vertex_faces` of ``f``, if already at hand."""
         self.dev, self.spring = dev, spring
         self.n, self.t = x.shape[0], f.shape[0]
         self.mesh = mesh is not None
@@ -613,11 +627,8 @@ class _DeviceSteps:
         self.fixed = dev.to_device(fixed.astype(np.int32))
         self._fixed_host, self._n_fixed = fixed.copy(), nrm[fixed].copy()
         # node -> triangles (CSR) for the undo gather
-        nodes = f.reshape(-1)
-        order = np.argsort(nodes, kind="stable")
-        vf_ptr = np.zeros(self.n + 1, np.int64)
-        np.add.at(vf_ptr, nodes + 1, 1)
-        self.vf_ptr = dev.to_device(np.cumsum(vf_ptr).astype(np.int32))
+        order, vf_ptr = vf if vf is not None else vertex_faces(f, self.n)
+        self.vf_ptr = dev.to_device(vf_ptr.astype(np.int32))
         self.vf_idx = dev.to_device((order // 3).astype(np.int32))
         self.iterations = int(iterations)
         self.fit = dev.empty(76 * self.n)
@@ -878,6 +889,10 @@ def _min_angles(p: np.ndarray) -> np.ndarray:
     return np.degrees(np.arccos(np.clip(np.nan_to_num(cos, nan=1.0, posinf=1.0), -1.0, 1.0)))
 
 
+#: The sliver pass finds a face's smallest angle exactly (arctan2) where
+#: the law of cosines puts it less than this over the target (degrees)
+SLIVER_EXACT_MARGIN = 0.01
+
 #: Candidate moves of the sliver pass: fractions of the step to the
 #: neighbours' mean, and rings of tangent directions (fractions of the
 #: node's mean edge length).
@@ -1047,7 +1062,8 @@ class SliverScores:
         return dev.read(self._sb, np.empty((c, n)))
 
 
-def _relax_slivers(x, f, onrm, ref, indptr, nbr, on_border, project, target: float, stuck=None, rounds: int = 20, slide=None, scorer=None):
+def _relax_slivers(x, f, onrm, ref, indptr, nbr, on_border, project, target: float, stuck=None, rounds: int = 20, slide=None, scorer=None,
+                   vf=None):
     """Nodes of triangles with an angle below ``target`` degrees (left by the
     springs: a node stopped by the fold guard, two junctions close together
     on a sharp bend) each try a few moves in their tangent plane (towards
@@ -1065,6 +1081,7 @@ def _relax_slivers(x, f, onrm, ref, indptr, nbr, on_border, project, target: flo
     border the springs leave thin faces (bunny points, K = 800, seed 4:
     17.8 degrees without).  ``scorer``: the candidates' scores on a device
     (:class:`SliverScores`; None: :func:`sliver_scores_reference`).
+    ``vf``: :func:`vertex_faces` of ``f``, if already at hand.
     Returns positions, the number of nodes moved and of faces turned over."""
     x, onrm = x.copy(), onrm.copy()
     n = len(x)
@@ -1080,10 +1097,16 @@ def _relax_slivers(x, f, onrm, ref, indptr, nbr, on_border, project, target: flo
         _, _, fa, fb, _ = face_adjacency(f)
         opp = (fn[fa] * fn[fb]).sum(axis=1) < 0
         folded0 &= np.bincount(np.r_[fa[opp], fb[opp]], minlength=len(f)) >= 2
-    ang = np.where(folded0, -1.0, triangle_angles(x, f).min(axis=1))
-    corners = f.reshape(-1)
-    order = np.argsort(corners, kind="stable")
-    vf_ptr = np.r_[0, np.cumsum(np.bincount(corners, minlength=n))]
+    # each face's smallest angle, exact (arctan2) where it is near the
+    # target or under it: only the faces under it are ever compared by
+    # value (a node's worst face is one of them), so the law of cosines'
+    # value, within 1e-5 degrees, serves the others (bunny points, K =
+    # 1,500: 2.9 -> 0.6 ms)
+    ang = _min_angles(np.take(x, f, axis=0))
+    near = np.flatnonzero(~(ang >= target + SLIVER_EXACT_MARGIN))
+    ang[near] = triangle_angles(x, f[near]).min(axis=1)
+    ang[folded0] = -1.0
+    order, vf_ptr = vf if vf is not None else vertex_faces(f, n)
     deg = np.diff(indptr)
     own = np.repeat(np.arange(n), deg)
     de = np.take(x, nbr, axis=0) - np.take(x, own, axis=0)
@@ -1269,6 +1292,7 @@ def _flatten_steep(x, f, nrm, ref, indptr, nbr, on_border, project, normal_at, n
     the data's (an input mesh).  Returns positions, their normals (``nrm``
     updated, on the same side), the nodes moved ``(V,) bool`` and the
     number of such faces turned over (unfolded)."""
+    x_in = x
     x, nrm, node_normals = x.copy(), nrm.copy(), node_normals.copy()
     n = len(x)
     moved = np.zeros(n, bool)
@@ -1277,10 +1301,14 @@ def _flatten_steep(x, f, nrm, ref, indptr, nbr, on_border, project, normal_at, n
     flagged0 = steep.copy()
     if not flagged0.any():
         return x, nrm, moved, 0
-    # everything below is local to the few nodes of such faces
-    start_n = _face_normals(x, f)
+    # everything below is local to the few nodes of such faces: the faces'
+    # normals before the pass and whether they stand against the data are
+    # found for the faces a round looks at (a face with a node moved was
+    # looked at in that round), not for the whole mesh
+    start_n = np.zeros((len(f), 3))
+    against_now = np.zeros(len(f), bool)
+    seen = np.zeros(len(f), bool)
     deg = np.diff(indptr)
-    against_now = _against_corners(np.take(node_normals, f, axis=0), start_n)
     for _ in range(rounds):
         move = np.zeros(n, bool)
         move[f[steep].reshape(-1)] = True
@@ -1292,6 +1320,11 @@ def _flatten_steep(x, f, nrm, ref, indptr, nbr, on_border, project, normal_at, n
         pf, pc = np.nonzero(move[f])
         o = np.argsort(f[pf, pc], kind="stable")
         pf, pc = pf[o], pc[o]
+        new = np.unique(pf[~seen[pf]])
+        if new.size:
+            start_n[new] = _face_normals(x_in, f[new])
+            against_now[new] = _against_corners(np.take(node_normals, f[new], axis=0), start_n[new])
+            seen[new] = True
         cnt = np.bincount(f[pf, pc], minlength=n)[ids]
         start = np.r_[0, np.cumsum(cnt)[:-1]]
         owner = np.repeat(np.arange(ids.size), cnt)
@@ -1401,6 +1434,7 @@ def adapt(
     indptr, nbr, slot_edge = csr_adjacency(len(x), e, np.arange(len(e), dtype=np.float64))
     slot_edge = slot_edge.astype(np.int64)
     rest_slot = rest[slot_edge]
+    vf = vertex_faces(f, len(x))
 
     hint = None
 
@@ -1441,7 +1475,7 @@ def adapt(
         p, n, _ = surface.project_with_normals(q + centre)
         return p - centre, n
 
-    fan_folded = _folded(x, f, onrm)
+    fan_folded = _against(fn0, f, onrm)
     x_setup = x
     x, nrm, unfolded = _untangle(x, f, onrm, indptr, nbr, on_border, project_once, fan_folded)
     unfolded += side_turned
@@ -1450,7 +1484,7 @@ def adapt(
     first_hint = hint if x is x_setup else None
     # orientation reference: a fold turns a face against it (its normal at
     # the start, or after unfolding for the faces the unfolding turned over)
-    ref = _face_normals(x, f)
+    ref = fn0 if x is x_setup else _face_normals(x, f)
     ref = np.where(((ref * fn0).sum(axis=1) > 0)[:, None], fn0, ref)
     # still folded after the unfolding: no step's doing
     was = fan_folded if x is x_setup else _folded(x, f, nrm)
@@ -1473,7 +1507,7 @@ def adapt(
     steps = None
     if device_loop:
         steps = _DeviceSteps(kern.dev, kern, f, ref, fixed, x, nrm, was, int(iterations), mesh=mesh,
-                             slot_faces=edge_faces(eof[2], len(e))[slot_edge] if rest_every else None)
+                             slot_faces=edge_faces(eof[2], len(e))[slot_edge] if rest_every else None, vf=vf)
 
     def host_projection(q):
         # an input mesh: the closest point there, its normal turned once for all
@@ -1625,7 +1659,7 @@ def adapt(
         dev = _device.get_device(device) if use_kernel else None
         scorer = SliverScores(dev) if dev is not None and dev.has_fp64 else None
         try:
-            x, slivers, turned = _relax_slivers(x, f, nrm, ref, indptr, nbr, on_border, project_once, sliver_deg, stuck, slide=slide, scorer=scorer)
+            x, slivers, turned = _relax_slivers(x, f, nrm, ref, indptr, nbr, on_border, project_once, sliver_deg, stuck, slide=slide, scorer=scorer, vf=vf)
         finally:
             if scorer is not None:
                 scorer.release()
