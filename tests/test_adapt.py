@@ -343,6 +343,66 @@ def test_fold_kernels_match_numpy_reference(cl_device, fan_mesh):
     assert cl_device.read(flags, np.empty(6, np.int32))[4] == int(fold_u.any())
 
 
+def test_undo_rounds_kernel_matches_the_two_kernels(cl_device, fan_mesh):
+    """kernels/folds.cl's undo_rounds (one work-group, the rounds after a
+    batched step's first) leaves every buffer as revert_nodes and the
+    re-check launched in turn do: positions, normals, velocities, stops,
+    moves, fold and against flags and the rounds' own flags; nothing where
+    its first flag is not set.  (Those two match their NumPy references in
+    test_fold_kernels_match_numpy_reference.)"""
+    from topoest_cl.adapt import Q_MIN, _face_normals, vertex_faces
+
+    v, f, _ = fan_mesh
+    n, t = len(v), len(f)
+    order, ptr = vertex_faces(f, n)
+    ref = _face_normals(v, f)
+    ls_f, ls_r = cl_device.local_size("fold_check"), cl_device.local_size("revert_nodes")
+    fk, rk = cl_device.kernel("folds", "fold_check"), cl_device.kernel("folds", "revert_nodes")
+    uk = cl_device.kernel("folds", "undo_rounds")
+    rounds_with_work = []
+    # (the last round of the rough ones has work: it runs after a fold was left)
+    for seed, scale, rounds in ((2, 0.04, 3), (5, 0.08, 2), (4, 0.3, 2), (7, 0.0, 2)):
+        rng = np.random.default_rng(seed)
+        x = v + rng.normal(scale=scale, size=v.shape)
+        nrm = v * np.where(rng.random(n) < (0.02 if scale else 0.0), -1.0, 1.0)[:, None]
+        was = (rng.random(t) < 0.1).astype(np.uint8)
+        vel = rng.normal(size=(n, 4)).astype(np.float32)
+        flip_prev = np.where(rng.random(n) < (0.3 if scale else 0.0), -1.0, 1.0)
+        outs = []
+        for fused in (False, True):
+            buf = {"x": SpringKernel._f4(x), "n": SpringKernel._f4(nrm), "v": vel, "stop": np.zeros(n, np.uint8),
+                   "disp": np.ones(n, np.float32), "fold": np.zeros(t, np.uint8), "ag": np.zeros(t, np.uint8), "flags": np.zeros(8, np.int32)}
+            b = {k: cl_device.to_device(a.copy()) for k, a in buf.items()}
+            common = (cl_device.to_device(f.astype(np.int32)), cl_device.to_device(SpringKernel._f4(ref)), cl_device.to_device(was))
+            # (the normals before the step differ from the step's: the undo's show)
+            xp, n_p = cl_device.to_device(SpringKernel._f4(v)), cl_device.to_device(SpringKernel._f4(v * flip_prev[:, None]))
+            vf = (cl_device.to_device(ptr.astype(np.int32)), cl_device.to_device((order // 3).astype(np.int32)))
+            # the step's first check (flag slot 1), then the rounds from slot 1
+            cl_device.run(fk, "fold_check", -(-t // ls_f) * ls_f, b["x"], xp, np.float32(Q_MIN), b["n"], *common, np.int32(t), b["fold"], b["ag"],
+                          b["flags"], b["stop"], np.int32(0), np.int32(-1), np.int32(1))
+            if fused:
+                cl_device.run(uk, "undo_rounds", cl_device.local_size("undo_rounds"), *vf, b["fold"], xp, n_p, np.int32(n), b["x"], b["n"], b["v"],
+                              b["stop"], b["disp"], np.float32(Q_MIN), *common, np.int32(t), b["ag"], b["flags"], np.int32(0), np.int32(1), np.int32(rounds))
+            else:
+                for r in range(rounds):
+                    cl_device.run(rk, "revert_nodes", -(-n // ls_r) * ls_r, *vf, b["fold"], xp, n_p, np.int32(n), b["x"], b["n"], b["v"], b["stop"],
+                                  b["disp"], b["flags"], np.int32(1 + r), np.int32(0))
+                    cl_device.run(fk, "fold_check", -(-t // ls_f) * ls_f, b["x"], xp, np.float32(Q_MIN), b["n"], *common, np.int32(t), b["fold"],
+                                  b["ag"], b["flags"], b["stop"], np.int32(0), np.int32(1 + r), np.int32(2 + r))
+            outs.append({k: cl_device.read(b[k], np.empty_like(a)) for k, a in buf.items()})
+        for k in outs[0]:
+            np.testing.assert_array_equal(outs[1][k], outs[0][k], err_msg=k)
+        flags = outs[0]["flags"]
+        rounds_with_work.append(int(flags[1:1 + rounds].sum()))
+        if scale == 0.0:
+            # no fold: nothing moved back, nothing stopped
+            assert flags.sum() == 0 and not outs[0]["stop"].any()
+            np.testing.assert_array_equal(outs[0]["x"], SpringKernel._f4(x))
+    # a fold in the first check everywhere but on the clean mesh, and the
+    # rougher ones keep a fold through a round, so that the next has work
+    assert rounds_with_work[0] >= 1 and rounds_with_work[1] >= 2 and rounds_with_work[2] >= 2
+
+
 def test_sliver_pass_lifts_the_smallest_angles(bunny_points):
     """The springs leave a few slivers (a node held by the fold guard, two
     junctions close together on a sharp bend); the sliver pass moves their

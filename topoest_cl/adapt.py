@@ -686,6 +686,11 @@ class _DeviceSteps:
             slot_in = np.int32(-1 if which == "fold" else 0)
             return "folds", "fold_check", (self.xb[b], self.xb[a], np.float32(Q_MIN), self.nb[b], self.faces, self.ref, self.wb[a],
                                            np.int32(self.t), self.foldb, self.wb[b], self.anyb, self.stopb, np.int32(0), slot_in, np.int32(self._scratch + 1))
+        if which == "undo":
+            # (the last three, offset, slot and rounds, are set per launch)
+            return "folds", "undo_rounds", (self.vf_ptr, self.vf_idx, self.foldb, self.xb[a], self.nb[a], np.int32(self.n), self.xb[b],
+                                            self.nb[b], self.spring.v, self.stopb, self.dispb, np.float32(Q_MIN), self.faces, self.ref,
+                                            self.wb[a], np.int32(self.t), self.wb[b], self.anyb, np.int32(0), np.int32(0), np.int32(0))
         if which == "rest":
             return "rest", "rest_lengths", (self.xb[a], self.faces, self.slot_faces, np.int32(self.slots), self.spring.rest)
         return "folds", "revert_nodes", (self.vf_ptr, self.vf_idx, self.foldb, self.xb[a], self.nb[a], np.int32(self.n), self.xb[b],
@@ -794,19 +799,25 @@ class _DeviceSteps:
         pk = self._kernel("proj", a)
         pk.set_arg(pk.num_args - 1, np.int32(off))
         self.dev.launch(pk, self._proj_name, self.items_p)
-        # the check, then undo rounds and re-checks that do nothing on the
-        # device where the check before found no fold (most steps)
+        # the check, an undo round and its re-check (the first check finds a
+        # fold in nearly every step: bunny points, K = 101-1,500), then the
+        # other rounds in one launch of one work-group, which does nothing
+        # where the re-check before found no fold (most steps from K = 400)
         slot = self._per_step * it
         fk = self._kernel("fold", a)
         fk.set_arg(fk.num_args - 1, np.int32(slot))
         self.dev.launch(fk, "fold_check", self.items_f)
-        rc = self._kernel("recheck", a)
-        rc.set_arg(rc.num_args - 3, np.int32(off))
-        for r in range(self.batch_rounds):
-            self._revert(a, slot + r, off)
-            rc.set_arg(rc.num_args - 2, np.int32(slot + r))
-            rc.set_arg(rc.num_args - 1, np.int32(slot + r + 1))
+        if self.batch_rounds:
+            self._revert(a, slot, off)
+            rc = self._kernel("recheck", a)
+            for j, val in enumerate((off, slot, slot + 1)):
+                rc.set_arg(rc.num_args - 3 + j, np.int32(val))
             self.dev.launch(rc, "fold_check", self.items_f)
+        if self.batch_rounds > 1:
+            uk = self._kernel("undo", a)
+            for j, val in enumerate((off, slot + 1, self.batch_rounds - 1)):
+                uk.set_arg(uk.num_args - 3 + j, np.int32(val))
+            self.dev.launch(uk, "undo_rounds", self.dev.local_size("undo_rounds"))
         self.cur = b
 
     def step(self, it: int, f, ref, host_projection=None) -> None:

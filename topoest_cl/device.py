@@ -69,6 +69,9 @@ LOCAL_SIZE = {
     ("fold_check", "gpu"): 64,
     ("revert_nodes", "cpu"): 64,
     ("revert_nodes", "gpu"): 64,
+    # one work-group does all the rounds (kernels/folds.cl)
+    ("undo_rounds", "cpu"): 64,
+    ("undo_rounds", "gpu"): 256,
     ("rest_lengths", "cpu"): 64,
     ("rest_lengths", "gpu"): 64,
     ("sheet_variation", "cpu"): 64,
