@@ -60,11 +60,15 @@ def test_rest_length_kernel_matches_numpy_reference(cl_device, fan_mesh):
         assert (eof[2][ef[has, j]] == np.arange(len(e))[has, None]).any(axis=1).all()
     assert ((ef[:, 1] < 0) == (eof[1] == 1)).all()
     sf = ef[slot_edge]
-    out = cl_device.empty(4 * len(sf))
-    ls = cl_device.local_size("rest_lengths")
+    out, sides = cl_device.empty(4 * len(sf)), cl_device.empty(4 * len(f))
+    ls, lf = cl_device.local_size("rest_lengths"), cl_device.local_size("face_sides")
+    cl_device.run(cl_device.kernel("rest", "face_sides"), "face_sides", -(-len(f) // lf) * lf,
+                  cl_device.to_device(SpringKernel._f4(x)), cl_device.to_device(f.astype(np.int32)), np.int32(len(f)), sides)
+    # each face's side: that of the equilateral triangle of its area
+    area = 0.5 * np.linalg.norm(np.cross(x[f[:, 1]] - x[f[:, 0]], x[f[:, 2]] - x[f[:, 0]]), axis=1)
+    np.testing.assert_allclose(cl_device.read(sides, np.empty(len(f), np.float32)), np.sqrt(4.0 / np.sqrt(3.0) * area), rtol=1e-5)
     cl_device.run(cl_device.kernel("rest", "rest_lengths"), "rest_lengths", -(-len(sf) // ls) * ls,
-                  cl_device.to_device(SpringKernel._f4(x)), cl_device.to_device(f.astype(np.int32)),
-                  cl_device.to_device(sf.astype(np.int32)), np.int32(len(sf)), out)
+                  sides, cl_device.to_device(sf.astype(np.int32)), np.int32(len(sf)), out)
     got = cl_device.read(out, np.empty(len(sf), np.float32))
     np.testing.assert_allclose(got, rest[slot_edge], rtol=1e-5)
 

@@ -655,8 +655,10 @@ class _DeviceSteps:
         self.slots = 0 if slot_faces is None else len(slot_faces)
         if self.slots:
             self.slot_faces = dev.to_device(np.asarray(slot_faces, np.int32))
-            ls_s = dev.local_size("rest_lengths")
+            ls_s, ls_fs = dev.local_size("rest_lengths"), dev.local_size("face_sides")
             self.items_s = -(-self.slots // ls_s) * ls_s
+            self.items_fs = -(-self.t // ls_fs) * ls_fs
+            self.sides = dev.empty(4 * self.t)
         # fold flags: one per check of a batched step (its first check and
         # the re-check after each undo round), then one always set (the undo
         # rounds of unbatched steps, whose checks the host reads) and one the
@@ -691,8 +693,10 @@ class _DeviceSteps:
             return "folds", "undo_rounds", (self.vf_ptr, self.vf_idx, self.foldb, self.xb[a], self.nb[a], np.int32(self.n), self.xb[b],
                                             self.nb[b], self.spring.v, self.stopb, self.dispb, np.float32(Q_MIN), self.faces, self.ref,
                                             self.wb[a], np.int32(self.t), self.wb[b], self.anyb, np.int32(0), np.int32(0), np.int32(0))
+        if which == "sides":
+            return "rest", "face_sides", (self.xb[a], self.faces, np.int32(self.t), self.sides)
         if which == "rest":
-            return "rest", "rest_lengths", (self.xb[a], self.faces, self.slot_faces, np.int32(self.slots), self.spring.rest)
+            return "rest", "rest_lengths", (self.sides, self.slot_faces, np.int32(self.slots), self.spring.rest)
         return "folds", "revert_nodes", (self.vf_ptr, self.vf_idx, self.foldb, self.xb[a], self.nb[a], np.int32(self.n), self.xb[b],
                                          self.nb[b], self.spring.v, self.stopb, self.dispb, self.anyb, np.int32(self._scratch), np.int32(0))
 
@@ -763,6 +767,7 @@ class _DeviceSteps:
     def update_rest(self) -> None:
         """Rest lengths (eqs. 11-12) from the accepted positions, on the device
         (``kernels/rest.cl``)."""
+        self.dev.launch(self._kernel("sides", self.cur), "face_sides", self.items_fs)
         self.dev.launch(self._kernel("rest", self.cur), "rest_lengths", self.items_s)
 
     def snapshot(self) -> None:

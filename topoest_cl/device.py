@@ -74,6 +74,8 @@ LOCAL_SIZE = {
     ("undo_rounds", "gpu"): 256,
     ("rest_lengths", "cpu"): 64,
     ("rest_lengths", "gpu"): 64,
+    ("face_sides", "cpu"): 64,
+    ("face_sides", "gpu"): 64,
     ("sheet_variation", "cpu"): 64,
     ("sheet_variation", "gpu"): 64,
     ("nearest_sample", "cpu"): 64,
