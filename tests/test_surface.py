@@ -478,3 +478,37 @@ def test_orientation_follows_the_graph_and_stops_at_a_crease():
     s = sign * flips
     assert np.unique(region).size == 2 and np.unique(region[:1000]).size == 1 and np.unique(region[1000:]).size == 1
     assert np.abs(s[:1000].sum()) == 1000 and np.abs(s[1000:].sum()) == 1000
+
+
+def test_mesh_surface_builds_its_kdtree_once(monkeypatch):
+    """An input mesh's KD-tree of its vertices is built on first use and
+    kept: every topology round's dual asks one (the bunny mesh at K = 61
+    runs 4 rounds without the adaptation, 8 with its fold rounds, and built
+    a tree of its 34,834 vertices in each).  The kept tree answers as a new
+    one does."""
+    import scipy.spatial
+
+    from topoest_cl import estimate
+    from topoest_cl import surface as surface_mod
+    from topoest_cl.normals import mesh_normals
+
+    v, f = io.read_mesh(data_file("stanford-bunny.obj"))
+    s = MeshSurface(v, f, mesh_normals(v, f))
+    q = np.random.default_rng(0).random((50, 3)) * np.ptp(v, axis=0) + v.min(axis=0)
+    assert s.tree is s.tree
+    np.testing.assert_array_equal(s.tree.query(q, 4)[1], scipy.spatial.cKDTree(v).query(q, 4)[1])
+
+    built = []
+    real = scipy.spatial.cKDTree
+
+    class Counting(real):
+        def __init__(self, data, *args, **kwargs):
+            built.append(len(data))
+            super().__init__(data, *args, **kwargs)
+
+    monkeypatch.setattr(scipy.spatial, "cKDTree", Counting)
+    monkeypatch.setattr(surface_mod, "cKDTree", Counting)
+    r = estimate((v, f), 61, adapt_iterations=0)
+    assert r.stats["patches"] > 61  # refinement rounds ran (the ears)
+    used = int(np.unique(f).size)
+    assert sum(n >= used for n in built) == 1, built

@@ -798,6 +798,13 @@ class MeshSurface(Surface):
 
         return surface_shape(self.faces, (self.edges, self._edge_faces))
 
+    @functools.cached_property
+    def tree(self) -> cKDTree:
+        """A KD-tree of the vertices, built on first use and kept: the dual's
+        hole tests ask one in every topology round (bunny mesh, K = 61: 8
+        rounds an estimate, 9 ms each to build)."""
+        return cKDTree(self.points)
+
     def border(self, idx: np.ndarray) -> np.ndarray:
         """``(m,) bool``: points ``idx (m,)`` on a border edge of the input mesh."""
         return self._on_border[np.asarray(idx, np.int64)]
