@@ -804,10 +804,15 @@ def _valence_flips(
         cand = (b != d) & (c[ei] == 2) & (gain >= 2) & (deg[a] > 3) & (deg[cc] > 3)
         # the set lookups only for the few that gain
         ci = np.flatnonzero(cand)
-        lo, hi = np.minimum(b[ci], d[ci]).tolist(), np.maximum(b[ci], d[ci]).tolist()
-        edge_keys = set(map(tuple, e.tolist())) if ci.size else set()
+        lo, hi = np.minimum(b[ci], d[ci]), np.maximum(b[ci], d[ci])
+        # is (lo, hi) an edge already: a search in the edges' own sorted keys
+        # (a set of all the edges' tuples took 3.3 ms a round on the rocker
+        # arm points at K = 807, two thirds of the flips' time)
+        ekeys, ckeys = e[:, 0] * k + e[:, 1], lo * k + hi
+        pos = np.minimum(np.searchsorted(ekeys, ckeys), max(ekeys.size - 1, 0))
+        is_edge = ((ekeys[pos] == ckeys) if ekeys.size else np.zeros(ci.size, bool)).tolist()
         both_free = (free[fa[ci]] & free[fb[ci]]).tolist() if free is not None else [False] * ci.size
-        cand[ci] = [((x, y) in pat or fr) and (x, y) not in edge_keys for x, y, fr in zip(lo, hi, both_free)]
+        cand[ci] = [((x, y) in pat or fr) and not ie for x, y, fr, ie in zip(lo.tolist(), hi.tolist(), both_free, is_edge)]
         if cand.any():
             P = centroids[np.stack([b, d, a, cc], 1)[cand]]
             ok = ~_folded(P[:, 0], P[:, 1], P[:, 2], P[:, 3])
