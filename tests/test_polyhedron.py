@@ -197,3 +197,37 @@ def test_local_twist_drops_the_least_supported_face_of_a_short_twist(n):
     # both, as two pieces of one dual: the twisted one's face goes
     both = _local_twist(np.concatenate([g, f + 2 * n]), np.r_[votes, votes])
     assert np.flatnonzero(both).tolist() == ([len(g) + weak] if 2 * n <= TWIST_CYCLE_MAX else [])
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_umbrella_candidates_are_the_delaunay_triangles_of_a_plane(seed):
+    """Each patch's local Delaunay star in its tangent plane: on a jittered
+    12 x 12 grid of centroids in a tilted plane whose PAT holds the
+    Delaunay edges plus a third of the two-hop pairs (spokes the star must
+    drop), the junctions proposed by the interior patches are exactly the
+    Delaunay triangles round them (checked with scipy.spatial.Delaunay;
+    the stars settle in rounds of fewer and fewer patches)."""
+    from scipy.spatial import ConvexHull, Delaunay
+
+    from topoest_cl.polyhedron import umbrella_candidates
+
+    rng = np.random.default_rng(seed)
+    g = np.stack(np.meshgrid(np.arange(12), np.arange(12)), -1).reshape(-1, 2).astype(float)
+    p2 = g + rng.uniform(-0.35, 0.35, g.shape)
+    s = Delaunay(p2).simplices
+    e = np.unique(np.sort(np.r_[s[:, [0, 1]], s[:, [1, 2]], s[:, [0, 2]]], axis=1), axis=0)
+    n = len(p2)
+    adj = np.zeros((n, n), bool)
+    adj[e[:, 0], e[:, 1]] = adj[e[:, 1], e[:, 0]] = True
+    two = np.argwhere(np.triu((adj.astype(int) @ adj.astype(int)) > 0, 1) & ~adj)
+    pairs = np.unique(np.r_[e, two[rng.random(len(two)) < 0.3]], axis=0)
+    # the plane tilted: the stars are judged in the patches' own tangent frames
+    q, _ = np.linalg.qr(rng.normal(size=(3, 3)))
+    c = np.c_[p2, np.zeros(n)] @ q.T + rng.normal(size=3)
+    normals = np.tile(q[:, 2], (n, 1))
+    cand = umbrella_candidates(c, normals, pairs)
+    assert cand.shape[1] == 3 and len(pairs) > len(e) + 50
+    interior = set(np.setdiff1d(np.arange(n), ConvexHull(p2).simplices).tolist())
+    got = {tuple(sorted(r)) for r in cand.tolist() if r[0] in interior}
+    want = {tuple(sorted(t)) for t in s.tolist() if interior & set(t)}
+    assert got == want

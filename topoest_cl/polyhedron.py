@@ -91,15 +91,16 @@ def umbrella_candidates(centroids: np.ndarray, normals: np.ndarray, pairs: np.nd
 
     def neighbours_in_cycle(active):
         # index of previous / next active slot in cyclic order (per row)
+        m = active.shape[0]
         idx = np.where(active, np.arange(D)[None, :], -1)
         last = np.maximum.accumulate(idx, axis=1)
         # previous: last active strictly before t, wrapping to the row's last active
-        prev = np.concatenate([np.full((k, 1), -1), last[:, :-1]], axis=1)
+        prev = np.concatenate([np.full((m, 1), -1), last[:, :-1]], axis=1)
         row_last = last[:, -1:]
         prev = np.where(prev < 0, row_last, prev)
         idx2 = np.where(active, np.arange(D)[None, :], D)
         nxt_r = np.minimum.accumulate(idx2[:, ::-1], axis=1)[:, ::-1]
-        nxt = np.concatenate([nxt_r[:, 1:], np.full((k, 1), D)], axis=1)
+        nxt = np.concatenate([nxt_r[:, 1:], np.full((m, 1), D)], axis=1)
         row_first = nxt_r[:, :1]
         nxt = np.where(nxt >= D, row_first, nxt)
         # rows with no active slot point anywhere valid; they are masked out
@@ -110,27 +111,34 @@ def umbrella_candidates(centroids: np.ndarray, normals: np.ndarray, pairs: np.nd
             g = a_to - a_from
         return np.where(g <= 0, g + two_pi, g)
 
+    # each row (patch) is its own star: a round looks only at the rows the
+    # round before changed (a row that removed no spoke is left as it is,
+    # and would remove none again); rocker arm points, K = 807: rounds of
+    # 807, 440, 33 and 1 rows, 18.8 -> 10.4 ms
+    live = np.arange(k)
     for _ in range(D):
-        cnt = active.sum(axis=1)
-        prev, nxt = neighbours_in_cycle(active)
-        gap_total = ccw_gap(ang[rows, prev], ang[rows, nxt])
-        gp = ccw_gap(ang[rows, prev], ang)
-        gn = ccw_gap(ang, ang[rows, nxt])
+        act, an, dl = active[live], ang[live], d3[live]
+        lr = np.arange(live.size)[:, None]
+        cnt = act.sum(axis=1)
+        prev, nxt = neighbours_in_cycle(act)
+        gap_total = ccw_gap(an[lr, prev], an[lr, nxt])
+        gp = ccw_gap(an[lr, prev], an)
+        gn = ccw_gap(an, an[lr, nxt])
         # angles at prev in (0, prev, t) and at next in (0, t, next), in 3-D, so that both ends of a spoke judge it alike
-        P3, N3, T3 = d3[rows, prev], d3[rows, nxt], d3
+        P3, N3, T3 = dl[lr, prev], dl[lr, nxt], dl
         a1 = angle3(-P3, T3 - P3)
         a2 = angle3(-N3, T3 - N3)
         viol = a1 + a2 - np.pi
-        flippable = active & (cnt[:, None] > 3) & (gap_total < np.pi) & (gp < np.pi) & (gn < np.pi) & (viol > 1e-9)
-        if not flippable.any():
-            break
+        flippable = act & (cnt[:, None] > 3) & (gap_total < np.pi) & (gp < np.pi) & (gn < np.pi) & (viol > 1e-9)
         v = np.where(flippable, viol, -np.inf)
         # remove only local maxima of the violation so neighbours are not removed together
-        vp, vn = v[rows, prev], v[rows, nxt]
+        vp, vn = v[lr, prev], v[lr, nxt]
         rm = flippable & (v >= vp) & (v > vn)
-        if not rm.any():
+        changed = rm.any(axis=1)
+        if not changed.any():
             break
-        active &= ~rm
+        active[live] = act & ~rm
+        live = live[changed]
     prev, nxt = neighbours_in_cycle(active)
     gap = ccw_gap(ang, ang[rows, nxt])
     cnt = active.sum(axis=1)
