@@ -813,10 +813,11 @@ def _valence_flips(
         # the set lookups only for the few that gain
         ci = np.flatnonzero(cand)
         lo, hi = np.minimum(b[ci], d[ci]), np.maximum(b[ci], d[ci])
-        # is (lo, hi) an edge already: a search in the edges' own sorted keys
-        # (a set of all the edges' tuples took 3.3 ms a round on the rocker
-        # arm points at K = 807, two thirds of the flips' time)
-        ekeys, ckeys = e[:, 0] * k + e[:, 1], lo * k + hi
+        # is (lo, hi) an edge already: a search in the edges' keys, sorted as
+        # edges_of sorts its pairs (a set of all the edges' tuples took 3.3
+        # ms a round on the rocker arm points at K = 807, two thirds of the
+        # flips' time)
+        ekeys, ckeys = _pair_keys(e[:, 0], e[:, 1], k), _pair_keys(lo, hi, k)
         pos = np.minimum(np.searchsorted(ekeys, ckeys), max(ekeys.size - 1, 0))
         is_edge = ((ekeys[pos] == ckeys) if ekeys.size else np.zeros(ci.size, bool)).tolist()
         both_free = (free[fa[ci]] & free[fb[ci]]).tolist() if free is not None else [False] * ci.size
