@@ -273,7 +273,7 @@ def main() -> None:
                 rows.append(row)
                 print(f"{name} T~{T} {mname}: {t:.3f} s, T={row['T']}, manifold={row['manifold']}, genus={row['genus']}, loops={row['loops']}", flush=True)
                 if T == targets[len(targets) // 2]:
-                    shots.append((f"{name}: {mname} (T = {len(f)})", v, f))
+                    shots.append((f"{name}\n{mname} (T = {len(f)})", v, f))
     head = "| input | T target | method | seconds | x ours | T | non-manifold e/v | genus | loops | comp. | angles 45-75 | min angle | mean Q | val. 6 | mean dist % | max dist % | Hausdorff % |"
     lines = ["# Peers on this machine", "", f"Method call only, best of {repeat}; distances in % of the bounding-box diagonal.",
              "Our k is set before the timed runs, from trial runs, for the face count nearest the target (`calibrated_k`).", "", head, "|" + "---|" * 17]
