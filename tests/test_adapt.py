@@ -1147,3 +1147,69 @@ def test_no_face_points_against_a_synthetic_surface(shape, k):
         "disk": lambda p: np.tile([0.0, 0.0, 1.0], (len(p), 1)),
     }[shape](pts)
     assert faces_against(estimate(pts, k), pts, nrm) == 0
+
+
+def _tent(lift: float):
+    """A 7 x 7 grid of unit squares in the plane z = 0 with the nodes (3,
+    2..4) lifted by ``lift``: a ridge whose two sides' normals stand over
+    120 degrees apart while each is within 90 degrees of +z."""
+    xs, ys = np.meshgrid(np.arange(7.0), np.arange(7.0), indexing="ij")
+    fan = np.c_[xs.ravel(), ys.ravel(), np.zeros(49)]
+    idx = np.arange(49).reshape(7, 7)
+    a, b, c, d = idx[:-1, :-1].ravel(), idx[1:, :-1].ravel(), idx[1:, 1:].ravel(), idx[:-1, 1:].ravel()
+    f = np.r_[np.c_[a, b, c], np.c_[a, c, d]]
+    x = fan.copy()
+    x[idx[3, 2:5], 2] = lift
+    return fan, x, f, idx
+
+
+def test_creases_the_steps_made_are_smoothed_out():
+    """Faces creased onto each other (normals over 120 degrees apart) on a
+    smooth stretch of surface that the fan mesh did not have are smoothed out
+    onto the surface, none turned against its reference; a mesh with no new
+    crease is left as it is, and so is a crease where the nodes' normals
+    stand opposed (a sharp edge: the rocker arm points at K = 50 had 11,
+    which the smoothing took down to a smallest angle of 13.3 degrees from
+    23.4) and a round that would leave slivers (bun000, K = 200, seed 0: two
+    pairs after 30-50 steps, smoothed out)."""
+    from topoest_cl.adapt import _creased, _uncrease
+    from topoest_cl.topology import face_adjacency
+
+    fan, x, f, idx = _tent(3.0)
+    e = edges_of(f)[0]
+    indptr, nbr, _ = csr_adjacency(len(x), e, np.ones(len(e)))
+    up = np.tile([0.0, 0.0, 1.0], (len(x), 1))
+    ref = np.tile([0.0, 0.0, 1.0], (len(f), 1))
+    on_border = np.isin(np.arange(len(x)), np.r_[idx[0], idx[-1], idx[:, 0], idx[:, -1]])
+
+    def plane(q):
+        return np.c_[q[:, :2], np.zeros(len(q))], np.tile([0.0, 0.0, 1.0], (len(q), 1))
+
+    _, _, fa, fb, _ = face_adjacency(f)
+    assert _creased(x, f, fa, fb).sum() == 2 and not _creased(fan, f, fa, fb).any()
+    assert _creased(x, f, fa, fb, up).sum() == 2
+    out, nrm, moved = _uncrease(x, up, f, ref, indptr, nbr, on_border, plane, fan)
+    assert moved >= 3 and not _creased(out, f, fa, fb).any()
+    fn = np.cross(out[f[:, 1]] - out[f[:, 0]], out[f[:, 2]] - out[f[:, 0]])
+    assert (fn[:, 2] > 0).all() and np.abs(out[:, 2]).max() < 1e-12
+    # a shallow ridge is no crease: nothing moves
+    _, low, _, _ = _tent(0.3)
+    same, _, moved = _uncrease(low, up, f, ref, indptr, nbr, on_border, plane, fan)
+    assert moved == 0 and same is low
+    # a sharp edge: the nodes either side of the ridge face away from it
+    sharp = up.copy()
+    sharp[idx[:3].ravel()] = [-1.0, 0.0, 0.0]
+    sharp[idx[4:].ravel()] = [1.0, 0.0, 0.0]
+    assert not _creased(x, f, fa, fb, sharp).any()
+    same, _, moved = _uncrease(x, sharp, f, ref, indptr, nbr, on_border, plane, fan)
+    assert moved == 0 and same is x
+
+    # a surface that squeezes what moves onto a narrow strip: every round
+    # keeps the faces' orientation but thins them to slivers, and none is kept
+    def squeeze(q):
+        p, n = plane(q)
+        p[:, 0] = 3.0 + 0.02 * (p[:, 0] - 3.0)
+        return p, n
+
+    same, _, moved = _uncrease(x, up, f, ref, indptr, nbr, on_border, squeeze, fan)
+    assert moved == 0 and same is x

@@ -85,6 +85,8 @@ class AdaptResult:
     side_moved: int = 0
     #: nodes :func:`_flatten_steep` moved off faces standing steeply on the data
     steep_moved: int = 0
+    #: nodes :func:`_uncrease` moved to smooth out creases the steps made
+    crease_moved: int = 0
     #: ``(T,) bool``: :attr:`against` as the springs and the sliver pass left
     #: it, before that last pass (the pipeline's fold rounds go by it, so
     #: that they take the same course with the pass as without)
@@ -1397,6 +1399,86 @@ def _flatten_steep(x, f, nrm, ref, indptr, nbr, on_border, project, normal_at, n
     return x, nrm, moved, turned
 
 
+#: Neighbouring faces whose normals stand more than this far apart (cosine)
+#: are creased onto each other: a fold the per-face checks do not see (each
+#: face turned less than 90 degrees from its start). bun000, K = 200, seed
+#: 0: two such pairs after 30-50 steps, none in the fan mesh.
+CREASE_COS = -0.5
+#: ... where the surface is smooth there: the nodes' normals of the two
+#: faces at most this far apart (cosine).  At a sharp edge or across a thin
+#: part they stand opposed and a crease is the shape (measured: the rocker
+#: arm points at K = 50, 11 creases, node normals -0.89 to -1.00; bun000's
+#: two at K = 200, -0.01 and 0.29; the bunny points at K = 800, one of two,
+#: 0.84).
+CREASE_SMOOTH_COS = -0.5
+#: Rounds of :func:`_uncrease` at most.
+CREASE_ROUNDS = 8
+
+
+def _creased(x: np.ndarray, f: np.ndarray, fa: np.ndarray, fb: np.ndarray, nrm: np.ndarray | None = None) -> np.ndarray:
+    """``(P,) bool``: face pairs ``fa``, ``fb`` (:func:`topology.face_adjacency`)
+    creased onto each other (:data:`CREASE_COS`) at positions ``x (V, 3)``;
+    with the nodes' unit normals ``nrm (V, 3)``, only where those of the two
+    faces' nodes agree (:data:`CREASE_SMOOTH_COS`)."""
+    fn = _face_normals(x, f)
+    fn /= np.maximum(np.linalg.norm(fn, axis=1, keepdims=True), 1e-300)
+    out = (fn[fa] * fn[fb]).sum(axis=1) < CREASE_COS
+    if nrm is not None and out.any():
+        i = np.flatnonzero(out)
+        q = nrm[np.c_[f[fa[i]], f[fb[i]]]]  # (p, 6, 3)
+        out[i] = np.einsum("pij,pkj->pik", q, q).min(axis=(1, 2)) >= CREASE_SMOOTH_COS
+    return out
+
+
+def _uncrease(x, nrm, f, ref, indptr, nbr, on_border, project, fan_x) -> tuple[np.ndarray, np.ndarray, int]:
+    """Creases the adaptation made on a smooth stretch of surface
+    (:func:`_creased`, none in the fan mesh ``fan_x``) smoothed out: the
+    inner nodes of the creased faces go to the mean of their neighbours in
+    their tangent planes and back onto the surface, a ring wider each round
+    it is not enough, at most :data:`CREASE_ROUNDS` rounds.  A round is not
+    kept that turns a face against its reference ``ref (T, 3)`` or makes a
+    sliver: a smallest angle round the nodes moved below both the one before
+    and the sliver pass's 20 degrees (the bunny points, K = 800, seed 0:
+    2.1 degrees, before this guard).  Returns positions, normals and the
+    nodes moved."""
+    _, _, fa, fb, _ = face_adjacency(f)
+    fan = _creased(fan_x, f, fa, fb)
+    bad = _creased(x, f, fa, fb, nrm) & ~fan
+    if not bad.any():
+        return x, nrm, 0
+    moved = np.zeros(len(x), bool)
+    nodes = np.zeros(len(x), bool)
+    nodes[f[np.r_[fa[bad], fb[bad]]].reshape(-1)] = True
+
+    def ring(ids: np.ndarray) -> np.ndarray:
+        return nbr[np.concatenate([np.arange(indptr[i], indptr[i + 1]) for i in ids])]
+
+    for _ in range(CREASE_ROUNDS):
+        ids = np.flatnonzero(nodes & ~on_border)
+        if ids.size == 0:
+            break
+        xn, nn = x.copy(), nrm.copy()
+        for _ in range(3):
+            xn[ids] += _tangent_step(xn, nn, ids, indptr, nbr)
+            p, n = project(xn[ids])
+            n *= np.where((n * nn[ids]).sum(axis=1) < 0, -1.0, 1.0)[:, None]
+            xn[ids], nn[ids] = p, n
+        near = np.flatnonzero(np.isin(f, ids).any(axis=1))
+        worse = _min_angles(xn[f[near]]).min() < min(_min_angles(x[f[near]]).min(), 20.0)
+        if worse or ((_face_normals(xn, f) * ref).sum(axis=1) <= 0).sum() > ((_face_normals(x, f) * ref).sum(axis=1) <= 0).sum():
+            # a wider ring next time, from where it was
+            nodes[ring(ids)] = True
+            continue
+        x, nrm = xn, nn
+        moved[ids] = True
+        bad = _creased(x, f, fa, fb, nrm) & ~fan
+        if not bad.any():
+            break
+        nodes[ring(ids)] = True
+        nodes[f[np.r_[fa[bad], fb[bad]]].reshape(-1)] = True
+    return x, nrm, int(moved.sum())
+
+
 def adapt(
     vertices: np.ndarray,
     faces: np.ndarray,
@@ -1716,11 +1798,21 @@ def adapt(
                     near = near.copy()
                     near[moved] = surface.nearest(x[moved] + centre)
         timings["steep"] = time.perf_counter() - t0
+    crease_moved = 0
+    if iterations:
+        x_c = x
+        x, nrm, crease_moved = _uncrease(x, nrm, f, ref, indptr, nbr, on_border, project_once, x_setup)
+        if crease_moved:
+            vn = None
+            if near is not None:
+                near = near.copy()
+                m = (x != x_c).any(axis=1)
+                near[m] = surface.nearest(x[m] + centre)
     # (the ring normals found for the pass serve where it moved nothing)
     against = turned_over(x, nrm, near, vn)
     out = x + centre
     out[fixed] = x0[fixed]  # exactly, not up to the centring round-off
     return AdaptResult(
         vertices=out, max_displacement=disp, timings=timings, reverted=reverted, unfolded=unfolded, slivers_relaxed=slivers, against=against,
-        side_moved=side_moved, steep_moved=steep_moved, against_springs=against if against_springs is None else against_springs,
+        side_moved=side_moved, steep_moved=steep_moved, crease_moved=crease_moved, against_springs=against if against_springs is None else against_springs,
     )
