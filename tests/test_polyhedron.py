@@ -231,3 +231,75 @@ def test_umbrella_candidates_are_the_delaunay_triangles_of_a_plane(seed):
     got = {tuple(sorted(r)) for r in cand.tolist() if r[0] in interior}
     want = {tuple(sorted(t)) for t in s.tolist() if interior & set(t)}
     assert got == want
+
+
+def _grid(nx: int, ny: int, x0: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """A planar grid of unit squares, two triangles each, from x = x0:
+    vertices ``(nx ny, 3)``, faces, and the vertex ids ``(nx, ny)``."""
+    xs, ys = np.meshgrid(np.arange(nx) + x0, np.arange(ny), indexing="ij")
+    v = np.c_[xs.ravel(), ys.ravel(), np.zeros(nx * ny)]
+    idx = np.arange(nx * ny).reshape(nx, ny)
+    a, b, c, d = idx[:-1, :-1].ravel(), idx[1:, :-1].ravel(), idx[1:, 1:].ravel(), idx[:-1, 1:].ravel()
+    return v, np.r_[np.c_[a, b, c], np.c_[a, c, d]], idx
+
+
+def _flap(gap: float, necks: tuple[int, ...], lift: float = 0.0):
+    """A 6 x 6 grid (the rest) and a 3 x 6 grid beside it, ``gap`` away
+    (the piece cut off), joined in the PAT only by pairs across the gap at
+    the rows ``necks``; the piece turned up by ``lift`` radians about its
+    near edge.  Returns centroids, faces, PAT pairs, the piece's faces, and
+    labels and a border test under which every patch is on the data's
+    border."""
+    from topoest_cl.polyhedron import _spurious_components
+
+    v1, f1, i1 = _grid(6, 6, 0.0)
+    v2, f2, i2 = _grid(3, 6, 0.0)
+    x = v2[:, 0]
+    v2 = np.c_[5.0 + gap + x * np.cos(lift), v2[:, 1], x * np.sin(lift)]
+    i2 = i2 + len(v1)
+    c, f = np.r_[v1, v2], np.r_[f1, f2 + len(v1)]
+    grid_pairs = [np.c_[i[:-1].ravel(), i[1:].ravel()] for i in (i1, i2)] + [np.c_[i[:, :-1].ravel(), i[:, 1:].ravel()] for i in (i1, i2)]
+    pairs = np.concatenate(grid_pairs + [np.array([[i1[5, r], i2[0, r]] for r in necks], np.int64).reshape(-1, 2)])
+    drop = _spurious_components(f, pairs, len(c))
+    labels = np.arange(len(c))
+    return c, f, pairs, drop, labels, lambda idx: np.ones(len(idx), bool)
+
+
+@pytest.mark.parametrize("necks, loops", [((1, 4), 2), ((2,), 1)])
+def test_a_piece_cut_off_is_bridged_to_the_rest_at_its_necks(necks, loops):
+    """A piece of the dual joined to the rest only by PAT pairs across a gap
+    (a flap of data at a range view's silhouette: bun000 dropped one, 7 %
+    of the diagonal off the mesh) gets one bridge of two triangles per
+    neck: one component, manifold, orientable; two necks make an annulus
+    (the gap is an opening), one a disk.  A piece is tried once."""
+    from topoest_cl.polyhedron import BRIDGE_RUNG, _bridge_cut_off
+    from topoest_cl.topology import analyse, edges_of
+
+    c, f, pairs, drop, labels, border = _flap(1.0, necks)
+    assert drop.sum() == 20  # the piece's faces
+    tried: set = set()
+    tris = _bridge_cut_off(f, drop, c, pairs, tried, labels, border)
+    assert len(tris) == 2 * len(necks)
+    from topoest_cl.topology import orient_faces
+
+    g = orient_faces(np.r_[f, np.array(tris)], c)
+    t = analyse(c, g)
+    assert t.is_cts, t.problems()
+    assert (t.components, t.boundary_loops, t.euler) == (1, loops, 2 - loops)
+    e = edges_of(np.array(tris))[0]
+    assert np.linalg.norm(c[e[:, 0]] - c[e[:, 1]], axis=1).max() <= BRIDGE_RUNG * 1.0 + 1e-9
+    assert _bridge_cut_off(f, drop, c, pairs, tried, labels, border) == []
+
+
+@pytest.mark.parametrize("gap, lift, on_border", [(4.0, 0.0, True), (1.0, np.radians(170.0), True), (1.0, 0.0, False)])
+def test_no_bridge_across_a_wide_gap_a_fold_or_off_the_border(gap, lift, on_border):
+    """No bridge where the gap is wider than twice the loops' edges, where
+    the piece is folded back over the rest (170 degrees), or where the
+    patches of the pair hold no point on the data's border (a piece that a
+    repair cut off inside the data: the bunny's ear at K = 100, which the
+    topology rounds refine instead)."""
+    from topoest_cl.polyhedron import _bridge_cut_off
+
+    c, f, pairs, drop, labels, border = _flap(gap, (1, 4), lift)
+    test = border if on_border else (lambda idx: np.zeros(len(idx), bool))
+    assert _bridge_cut_off(f, drop, c, pairs, set(), labels, test) == []

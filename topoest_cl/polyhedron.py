@@ -786,6 +786,153 @@ def _rejoin_cut_off(faces: np.ndarray, drop: np.ndarray, centroids: np.ndarray, 
     return out
 
 
+#: Bridges at most per piece cut off from the dual (:func:`_bridge_cut_off`):
+#: a flap of data joined to the rest at its two ends.
+BRIDGES_PER_PIECE = 2
+#: A bridge's new edges are at most this many times the mean border edge
+#: of the two loops it joins round its ends.
+BRIDGE_RUNG = 2.0
+#: A bridge triangle folds (:func:`_folded`) where its half-plane and its
+#: neighbour's across an edge stand closer than this: stricter than
+#: :data:`FOLD_DEG`, as the fan mesh's faces round a bridge bend further
+#: than the dual's (bun000, K = 100, seed 4: a bridge at 60 degrees gave two
+#: fan faces 120 degrees apart).
+BRIDGE_FOLD_DEG = 90.0
+
+
+def _smallest_angle(p: np.ndarray) -> float:
+    """The smallest interior angle (degrees) of triangles ``p (t, 3, 3)``."""
+    e = [p[:, (i + 1) % 3] - p[:, i] for i in range(3)]
+    cos = [-(e[i] * e[i - 1]).sum(axis=1) / np.maximum(np.linalg.norm(e[i], axis=1) * np.linalg.norm(e[i - 1], axis=1), 1e-300) for i in range(3)]
+    return float(np.degrees(np.arccos(np.clip(np.max(cos), -1.0, 1.0))))
+
+
+def _bridge_cut_off(faces: np.ndarray, drop: np.ndarray, centroids: np.ndarray, pairs: np.ndarray, tried: set, labels: np.ndarray, border) -> list[tuple[int, int, int]]:
+    """Bridges of two triangles each that join each piece cut off from the
+    dual (``drop``: its faces, about to be removed) where a PAT pair ``(P,
+    2)`` links a vertex of its border loop to one of the rest's: a flap of
+    data that touches the rest only through necks narrower than a patch, so
+    that no junction joins the two (bun000's silhouette, K = 400-1,500: a
+    piece of 2-11 faces, dropped before, left points 7 % of the diagonal
+    from the mesh).  A bridge takes in a loop edge beside each end of the
+    pair: a quad across the two, or two triangles on the pair itself; at
+    most :data:`BRIDGES_PER_PIECE` a piece, apart, short
+    (:data:`BRIDGE_RUNG`), folding over neither side nor onto itself, and
+    the whole orientable.  Both patches of the pair hold a point on a border
+    of the data (``labels (n,)``: the points' patches; ``border``: point ids
+    -> bool, :meth:`Surface.border`): the gap beside a neck is an opening of
+    the data; elsewhere a piece cut off is a repair's (the bunny points' ear
+    at K = 100, whose patches the topology rounds then refine).  A piece is
+    tried once (``tried``: the vertex sets of those tried, updated), so that
+    a repair that cuts it off again ends it.  Returns the triangles to add."""
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components
+
+    rest, cut = faces[~drop], faces[drop]
+    if len(rest) == 0 or len(cut) == 0:
+        return []
+    k = centroids.shape[0]
+    e_all, c_all, fe_all = edges_of(faces)
+    bord = e_all[c_all == 1]
+    nbr: dict[int, list[int]] = {}
+    for u, v in bord.tolist():
+        nbr.setdefault(u, []).append(v)
+        nbr.setdefault(v, []).append(u)
+    apex = _border_apex(faces, e_all, c_all, fe_all)
+    edge_set = set(map(tuple, e_all.tolist()))
+    in_rest = np.zeros(k, bool)
+    in_rest[rest.reshape(-1)] = True
+    e, _, _ = edges_of(cut)
+    _, comp = connected_components(coo_matrix((np.ones(len(e)), (e[:, 0], e[:, 1])), shape=(k, k)), directed=False)
+    piece = np.full(k, -1, np.int64)
+    cv = unique1d(cut)
+    piece[cv] = comp[cv]
+    # a loop vertex has exactly two border neighbours (else its fan is not a disk's edge)
+    on_loop = np.zeros(k, bool)
+    on_loop[[v for v, w in nbr.items() if len(w) == 2]] = True
+    P = centroids
+
+    def key2(x: int, y: int) -> tuple[int, int]:
+        return (x, y) if x < y else (y, x)
+
+    def folds(tris: list[tuple[int, int, int]]) -> bool:
+        rows = []
+        for t in tris:
+            for j in range(3):
+                x, y = t[j], t[(j + 1) % 3]
+                if key2(x, y) in apex:
+                    rows.append((x, y, t[(j + 2) % 3], apex[key2(x, y)]))
+        # the quad's two halves across its diagonal
+        s = set(tris[0]) & set(tris[1])
+        x, y = sorted(s)
+        rows.append((x, y, (set(tris[0]) - s).pop(), (set(tris[1]) - s).pop()))
+        R = P[np.asarray(rows, np.int64)]
+        return bool(_folded(R[:, 0], R[:, 1], R[:, 2], R[:, 3], BRIDGE_FOLD_DEG).any())
+
+    # one bridge joins two components and cannot twist; a second can, which
+    # is told only where the rest is orientable (its twists may be repaired
+    # later in the round: a piece of bun000 at K = 1,500)
+    rest_ok: bool | None = None
+    out: list[tuple[int, int, int]] = []
+    pa, pb = pairs[:, 0], pairs[:, 1]
+    for cid in np.unique(piece[cv]).tolist():
+        verts = frozenset(np.flatnonzero(piece == cid).tolist())
+        if verts in tried:
+            continue
+        tried.add(verts)
+        mine = piece == cid
+        sel = np.flatnonzero(mine[pa] & in_rest[pb] & on_loop[pa] & on_loop[pb])
+        sel2 = np.flatnonzero(mine[pb] & in_rest[pa] & on_loop[pa] & on_loop[pb])
+        links = [(int(pa[i]), int(pb[i])) for i in sel] + [(int(pb[i]), int(pa[i])) for i in sel2]
+        if links:
+            ends = np.unique(np.array(links).reshape(-1))
+            pts = np.flatnonzero(np.isin(labels, ends))
+            hit = set(unique1d(labels[pts[border(pts)]]).tolist())
+            links = [(a, b) for a, b in links if a in hit and b in hit]
+        if not links:
+            continue
+        cands = []
+        for a, b in links:
+            for a2 in nbr[a]:
+                for b2 in nbr[b]:
+                    if not (mine[a2] and in_rest[b2]):
+                        continue
+                    ring = np.mean([np.linalg.norm(P[x] - P[y]) for x, y in ((a, a2), (b, b2), (a, nbr[a][0]), (a, nbr[a][1]), (b, nbr[b][0]), (b, nbr[b][1]))])
+                    # a quad across the two loop edges (rungs ab, a2b2), or two
+                    # triangles on the pair itself (rungs ab, a2b, ab2), where
+                    # the neck is narrower than the loop edges
+                    for tris, new in (([(a, a2, b2), (a, b2, b)], ((a, b), (a2, b2), (a, b2))), ([(a, a2, b), (a2, b2, b)], ((a, b), (a2, b2), (a2, b))),
+                                      ([(a, a2, b), (a, b, b2)], ((a, b), (a2, b), (a, b2)))):
+                        lengths = [float(np.linalg.norm(P[x] - P[y])) for x, y in new]
+                        if max(lengths) > BRIDGE_RUNG * ring or any(key2(x, y) in edge_set for x, y in new) or folds(tris):
+                            continue
+                        cands.append((-_smallest_angle(P[np.asarray(tris, np.int64)]), (a, a2, b, b2), tris))
+        # the best shaped first: the adaptation holds a border node where it is
+        # (bun000, K = 400, seeds 2 and 4: the shortest rungs first left a
+        # smallest angle of 3.4 and 3.8 degrees)
+        cands.sort(key=lambda c: c[0])
+        chosen: list[tuple[int, int, int]] = []
+        used: set[int] = set()
+        n_bridges = 0
+        for _, quad, tris in cands:
+            if n_bridges == BRIDGES_PER_PIECE:
+                break
+            # apart from the bridges taken: one loop edge at least between them
+            near = set(quad).union(*(nbr[v] for v in quad))
+            if near & used:
+                continue
+            if n_bridges:
+                if rest_ok is None:
+                    rest_ok = _orientable(rest)
+                if not rest_ok or not _orientable(np.concatenate([faces, np.array(out + chosen + tris, np.int64)])):
+                    continue
+            chosen.extend(tris)
+            used.update(quad)
+            n_bridges += 1
+        out.extend(chosen)
+    return out
+
+
 def _valence_flips(
     faces: np.ndarray, centroids: np.ndarray, pat: set[tuple[int, int]], free: np.ndarray | None = None, rounds: int = 8
 ) -> tuple[np.ndarray, int]:
@@ -890,12 +1037,13 @@ def build_dual(
     tri = tri[first]
     order = np.argsort(-votes, kind="stable")
     faces, fvotes = tri[order], votes[order]
-    stats = {"proposed": int(uk.size), "agreed": int((votes >= 3).sum()), "filled": 0, "removed": 0, "hinges": 0, "rejoined": 0}
+    stats = {"proposed": int(uk.size), "agreed": int((votes >= 3).sum()), "filled": 0, "removed": 0, "hinges": 0, "rejoined": 0, "bridged": 0}
     kept_open: set[tuple[int, ...]] = set()  # holes left open (openings, or no fill found)
     openings: set[tuple[int, ...]] = set()  # holes judged openings of the data
     partial_tried: set[tuple[int, ...]] = set()  # openings whose on-data part was filled once
     partial_parents: list[frozenset[int]] = []  # their loops' patches
     pat_set = set(map(tuple, np.sort(pairs, axis=1).tolist()))
+    bridged: set[frozenset[int]] = set()  # pieces cut off that :func:`_bridge_cut_off` tried
     for _ in range(max_rounds):
         changed = False
         # 1. edges with more than two triangles: keep the two best supported
@@ -947,6 +1095,12 @@ def build_dual(
                 faces = np.concatenate([faces, np.array(strips, np.int64)])
                 fvotes = np.concatenate([fvotes, np.zeros(len(strips), np.int64)])
                 stats["rejoined"] += len(strips)
+                continue
+            bridges = _bridge_cut_off(faces, drop, centroids, pairs, bridged, labels, border if border is not None else strip_border) if border is not None or strip_border is not None else []
+            if bridges:
+                faces = np.concatenate([faces, np.array(bridges, np.int64)])
+                fvotes = np.concatenate([fvotes, np.zeros(len(bridges), np.int64)])
+                stats["bridged"] += len(bridges) // 2
                 continue
         if not drop.any() and not _orientable(faces):
             drop = _local_twist(faces, fvotes)
