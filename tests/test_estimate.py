@@ -354,18 +354,20 @@ def test_a_range_view_at_low_k_keeps_its_regions():
     left more patches without a junction (13, 18, 32, 59: rows of patches
     along strips of the view, each meeting two others), and the last was
     kept: 12.4 % of the points over 2 % of the diagonal from the mesh, 23.5
-    % the farthest.  The shape round that follows splits the farthest
-    patches, and none is left: measured 4.4 % and 12.0 %, at 959 faces
-    instead of 444."""
+    % the farthest.  The shape round that followed split the farthest
+    patches, and none was left: measured 4.4 % and 12.0 %, at 959 faces
+    instead of 444.  Now the dual bridges the flaps it cut off to the rest
+    and the cover round refines round what it still drops: 4.7 % and 8.0 %,
+    at 512 faces."""
     from topoest_cl.metrics import point_to_mesh
 
     p = io.read_points(data_file("bun000.ply"))
     r = estimate(p, 89, seed=17645)
     t = assert_cts(r, genus=0, components=None)
     assert t.boundary_loops >= 1
-    assert r.stats["coarse_patches_left"] == 0 and r.stats["shape_rounds"] >= 1
+    assert r.stats["coarse_patches_left"] == 0 and r.stats["shape_rounds"] + r.stats["cover_rounds"] >= 1
     d = np.abs(point_to_mesh(p, r.vertices, r.faces)) / np.linalg.norm(np.ptp(p, axis=0))
-    assert (d > 0.02).mean() < 0.06 and d.max() < 0.15
+    assert (d > 0.02).mean() < 0.06 and d.max() < 0.1
 
 
 def test_patches_too_small_to_split_are_laid_out_anew_in_the_topology_rounds():
@@ -920,3 +922,25 @@ def test_unique_rows_is_a_lexicographic_unique(kind):
     want, want_inv = np.unique(p, axis=0, return_inverse=True)
     assert np.array_equal(rows, want) and np.array_equal(inverse, want_inv.reshape(-1))
     assert np.array_equal(rows[inverse], p)
+
+
+@pytest.mark.parametrize("k", [400, 1500])
+def test_a_flap_joined_by_necks_narrower_than_a_patch_is_meshed(k):
+    """bun000 holds a flap at the view's silhouette (x = -0.093, y 0.12 to
+    0.15: a sheet about 4 samples wide, joined to the rest only at its two
+    ends, by necks narrower than a patch, a gap of about 1 cm between).  The
+    dual's junctions on it formed a piece cut off from the rest, and it was
+    dropped: the flap's points up to 7.1 % (K = 400) and 6.9 % (K = 1,500) of
+    the diagonal from the mesh.  Now the piece is bridged to the rest at its
+    necks and the patches round what is still dropped are refined: measured
+    0.8 % and 2.4 %."""
+    from topoest_cl.metrics import point_to_mesh
+
+    p = io.read_points(data_file("bun000.ply"))
+    flap = (np.abs(p[:, 0] + 0.0925) < 0.006) & (p[:, 1] > 0.12) & (p[:, 1] < 0.15) & (np.abs(p[:, 2] - 0.022) < 0.01)
+    assert 150 < flap.sum() < 250
+    r = estimate(p, k)
+    t = assert_cts(r, genus=0, components=None)
+    assert t.euler == 2 * t.components - t.boundary_loops
+    d = np.abs(point_to_mesh(p[flap], r.vertices, r.faces)) / np.linalg.norm(np.ptp(p, axis=0))
+    assert d.max() < 0.03

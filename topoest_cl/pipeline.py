@@ -18,7 +18,7 @@ from .metrics import HAUSDORFF_SAMPLES
 from .report import ANGLE_BINS, angle_histogram, quality
 from .subcluster import subcluster
 from .surface import MeshSurface, PointSurface, Surface, subdivide_midpoints
-from .topology import analyse, face_adjacency, orient_faces, surface_shape
+from .topology import analyse, edges_of, face_adjacency, orient_faces, surface_shape
 from .triangulation import border_band, border_half_edges, border_points, fan_triangulate, patch_polygons, vertex_rings
 from .validate import MIN_POINTS_PER_PATCH, as_points, check_k
 
@@ -331,7 +331,8 @@ def _mesh_refined(prep: _Prepared, part, k: int, **kw) -> TopologyResult:
     ref, t_ref = _reference_shape(prep, part, k, **kw0)
     (res, coarse, part, labels, refined), n_shape = _shape_rounds(prep, k, (res, coarse, part, labels, refined), ref, **kw0)
     (res, coarse, part, labels, refined), n_handle = _handle_rounds(prep, k, (res, coarse, part, labels, refined), ref, **kw0)
-    shape = {"reference_genus": -1 if ref is None else ref[0], "shape_rounds": n_shape, "handle_rounds": n_handle, "reference": t_ref}
+    (res, coarse, part, labels, refined), n_cover = _cover_rounds(prep, k, (res, coarse, part, labels, refined), ref, **kw0)
+    shape = {"reference_genus": -1 if ref is None else ref[0], "shape_rounds": n_shape, "handle_rounds": n_handle, "cover_rounds": n_cover, "reference": t_ref}
     # a fold round that changes the shape is brought back to the reference's
     # (the rocker arm mesh, K = 50, seed 0: the third round left no face
     # turned over but lost the handle)
@@ -424,6 +425,7 @@ def _mesh_refined(prep: _Prepared, part, k: int, **kw) -> TopologyResult:
     res.stats["adapt_sliver_nodes"] = ad.slivers_relaxed
     res.stats["adapt_side_nodes"] = ad.side_moved
     res.stats["adapt_steep_nodes"] = ad.steep_moved
+    res.stats["adapt_crease_nodes"] = ad.crease_moved
     res.stats["faces_against"] = int(ad.against.sum())
     res.angle_histograms["after"] = angle_histogram(ad.vertices, res.faces)
     return _finish(res, coarse, refined, t_refine, shape)
@@ -479,6 +481,7 @@ def _finish(res: TopologyResult, coarse: np.ndarray, refined: int, t_refine: flo
     res.stats["reference_genus"] = shape["reference_genus"]
     res.stats["shape_rounds"] = shape["shape_rounds"]
     res.stats["handle_rounds"] = shape["handle_rounds"]
+    res.stats["cover_rounds"] = shape["cover_rounds"]
     res.timings["reference"] = shape["reference"]
     res.stats["coarse_patches_left"] = int(coarse.size)
     if t_refine is not None:
@@ -713,6 +716,112 @@ def _handle_rounds(prep: _Prepared, k: int, rounds: tuple, ref: tuple[int, bool]
 #: centre within which a handle is the sampling's.
 HANDLE_ROUNDS = 3
 HANDLE_RINGS = 3
+
+
+#: A point farther than this many mean edges of the fan mesh from it is off
+#: the mesh (measured here, points to the fan mesh in mean edges at K =
+#: 64-1,500: the closed bunny, rocker arm and fandisk at most 1.34; bun000
+#: 2.1-5.4, with 5-129 points over 2)...
+COVER_FAR = 2.0
+#: ... and a connected set of at least this share of a patch's points (n /
+#: K), and COVER_MIN_POINTS, off it is a region the mesh dropped
+#: (:func:`_dropped_regions`) where it is at least COVER_MIN_ROWS samples
+#: wide: a row of samples off the surface (mixed pixels at a range view's
+#: silhouette) has no area for a patch to cover.
+COVER_MIN_SHARE = 0.1
+COVER_MIN_POINTS = 6
+COVER_MIN_ROWS = 2.0
+#: Rounds of :func:`_cover_rounds` at most.
+COVER_ROUNDS = 3
+
+
+def _dropped_regions(prep: _Prepared, res: TopologyResult, k: int) -> np.ndarray:
+    """``(n,) bool``: surface points of regions the fan mesh of ``res`` (from
+    ``k`` patches) dropped (:data:`COVER_FAR`, :data:`COVER_MIN_SHARE`): a
+    flap of data joined to the rest only by necks narrower than a patch,
+    whose patches the dual cut off (bun000's silhouette at K = 400: 106
+    points 7 % of the diagonal off).  Looked for only where the dual left a
+    patch out."""
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components
+    from scipy.spatial import cKDTree
+
+    from .metrics import point_to_mesh
+
+    sp = prep.surface.points
+    n = sp.shape[0]
+    out = np.zeros(n, bool)
+    if int(res.stats["isolated_patches"]) == 0:
+        return out
+    v, f = res.initial_vertices, res.faces
+    e = edges_of(f)[0]
+    thr = COVER_FAR * float(np.linalg.norm(v[e[:, 0]] - v[e[:, 1]], axis=1).mean())
+    least = max(COVER_MIN_POINTS, int(COVER_MIN_SHARE * n / k))
+    # a point within thr of a mesh vertex is within thr of the mesh: the
+    # exact distance only for the rest (bunny points, K = 807: 31 -> 9 ms)
+    far = cKDTree(v).query(sp, distance_upper_bound=thr, workers=-1)[0] > thr
+    if far.sum() < least:
+        return out
+    far[far] = np.abs(point_to_mesh(sp[far], v, f)) > thr
+    if far.sum() < least:
+        return out
+    E = prep.surface.edges
+    E = E[far[E[:, 0]] & far[E[:, 1]]]
+    _, comp = connected_components(coo_matrix((np.ones(len(E)), (E[:, 0], E[:, 1])), shape=(n, n)), directed=False)
+    size = np.bincount(comp[far], minlength=n)
+    # each point's nearest neighbour among them
+    elen = np.linalg.norm(sp[E[:, 0]] - sp[E[:, 1]], axis=1)
+    near = np.full(n, np.inf)
+    np.minimum.at(near, E[:, 0], elen)
+    np.minimum.at(near, E[:, 1], elen)
+    for c in np.flatnonzero(size >= least).tolist():
+        idx = np.flatnonzero(far & (comp == c))
+        # a region, not a row of samples: its area (points times spacing
+        # squared) over its length (from its spread) is at least
+        # COVER_MIN_ROWS spacings (bun000, K = 1,500: a scan line of 11
+        # points 10 mm off the rest, 0.8 samples wide; its flap 4)
+        spacing = float(np.median(near[idx]))
+        q = sp[idx] - sp[idx].mean(axis=0)
+        length = np.sqrt(12.0) * float(np.linalg.svd(q, compute_uv=False)[0]) / np.sqrt(idx.size)
+        if idx.size * spacing**2 >= COVER_MIN_ROWS * spacing * length:
+            out[idx] = True
+    return out
+
+
+def _cover_rounds(prep: _Prepared, k: int, rounds: tuple, ref: tuple[int, bool] | None, *, device, seed: int) -> tuple[tuple, int]:
+    """``rounds`` (:func:`_topology_rounds`' result) with the regions its
+    mesh dropped (:func:`_dropped_regions`) meshed where it can be: their
+    partition patches and their neighbours (the necks that join a flap to
+    the rest are narrower than the patches there) split in two, or laid out
+    anew, and the topology run again, at most :data:`COVER_ROUNDS` times,
+    each from the last.  Of the rounds with the reference's shape (``ref``),
+    else the same genus and components (a flap joined at both ends adds a
+    loop), the one that leaves the fewest such points is kept, the given one
+    where none leaves fewer.  Returns the result and the number of rounds run."""
+    cur = rounds
+    lost = _dropped_regions(prep, cur[0], cur[2].k)
+    best, best_lost = cur, int(lost.sum())
+    shape0 = _shape(cur[0])
+    n_round = 0
+    for n_round in range(1, COVER_ROUNDS + 1):
+        if not lost.any():
+            return cur, n_round - 1
+        _, _, part, _, refined = cur
+        patches = _coarse_patches(part.labels, lost.astype(np.int64), np.array([True, False]), prep.surface.edges)
+        finer, _ = _split_or_reseed(prep.surface.points, part, patches, seed=seed, draw=n_round, device=device)
+        if finer is part:
+            break
+        try:
+            res2, coarse2, part2, labels2, more = _topology_rounds(prep, finer, k, first=False, device=device, seed=seed)
+        except RuntimeError:
+            break
+        if ref is not None and _shape_differs(res2, ref) or ref is None and (_shape(res2)[0], _shape(res2)[2]) != (shape0[0], shape0[2]):
+            break
+        cur = (res2, coarse2, part2, labels2, refined + int(patches.size) + more)
+        lost = _dropped_regions(prep, res2, part2.k)
+        if lost.sum() < best_lost:
+            best, best_lost = cur, int(lost.sum())
+    return best, n_round
 
 
 def _input_genus(surface: Surface) -> int | None:
@@ -954,6 +1063,7 @@ def _mesh(
         "holes_filled": int(dual.stats.get("filled", 0)),
         "hinges_cut": int(dual.stats.get("hinges", 0)),
         "rejoin_faces": int(dual.stats.get("rejoined", 0)),
+        "bridges": int(dual.stats.get("bridged", 0)),
         "valence_flips": int(dual.stats.get("valence_flips", 0)),
         "border_band_vertices": int((band >= 0).sum()),
         "adapt_reverted_nodes": 0,
@@ -961,6 +1071,7 @@ def _mesh(
         "adapt_sliver_nodes": 0,
         "adapt_side_nodes": 0,
         "adapt_steep_nodes": 0,
+        "adapt_crease_nodes": 0,
     }
     timings["total"] = sum(v for key, v in timings.items())
     centroids_out = cproj[kept]
