@@ -944,3 +944,24 @@ def test_a_flap_joined_by_necks_narrower_than_a_patch_is_meshed(k):
     assert t.euler == 2 * t.components - t.boundary_loops
     d = np.abs(point_to_mesh(p[flap], r.vertices, r.faces)) / np.linalg.norm(np.ptp(p, axis=0))
     assert d.max() < 0.03
+
+
+def test_a_fold_round_does_not_drop_a_region_again():
+    """bun000 at K = 200, seed 0: the cover rounds left no region off the
+    mesh, then a fold round's finer patches cut one off again (20 points
+    at (-0.067, 0.040, 0.035) over 2 mean edges from the mesh, none of
+    them meshed).  The fold rounds run the cover rounds too: measured 4.55
+    % of the diagonal the farthest there, 1.8 mean edges."""
+    from topoest_cl.metrics import point_to_mesh
+
+    p = io.read_points(data_file("bun000.ply"))
+    r = estimate(p, 200, seed=0)
+    t = assert_cts(r, genus=0, components=None)
+    assert t.euler == 2 * t.components - t.boundary_loops
+    assert r.stats["fold_rounds"] >= 1 and r.stats["cover_rounds"] >= 1
+    e = edges_of(r.faces)[0]
+    edge = np.linalg.norm(r.initial_vertices[e[:, 0]] - r.initial_vertices[e[:, 1]], axis=1).mean()
+    box = np.all((p >= [-0.0695, 0.035, 0.0302]) & (p <= [-0.0635, 0.0451, 0.0405]), axis=1)
+    assert 40 < box.sum() < 90
+    d = np.abs(point_to_mesh(p[box], r.vertices, r.faces))
+    assert d.max() < 2.0 * edge

@@ -395,6 +395,10 @@ def _mesh_refined(prep: _Prepared, part, k: int, **kw) -> TopologyResult:
             res, coarse, part, labels, more = _topology_rounds(prep, part, k, first=False, **kw0)
             (res, coarse, part, labels, more), n_shape = _shape_rounds(prep, k, (res, coarse, part, labels, more), fold_ref, fill=False, **kw0)
             shape["shape_rounds"] += n_shape
+            # a fold round's patches can cut a flap off again (bun000, K =
+            # 200, seed 0: none left by the cover rounds, 20 points after)
+            (res, coarse, part, labels, more), n_cover = _cover_rounds(prep, k, (res, coarse, part, labels, more), fold_ref, **kw0)
+            shape["cover_rounds"] += n_cover
         except RuntimeError:
             # no polyhedral model from the finer patches (a 100 x 100 x 1
             # plate's rim at K = 100-800, where faces near the rim run
