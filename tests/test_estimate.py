@@ -965,3 +965,27 @@ def test_a_fold_round_does_not_drop_a_region_again():
     assert 40 < box.sum() < 90
     d = np.abs(point_to_mesh(p[box], r.vertices, r.faces))
     assert d.max() < 2.0 * edge
+
+
+def test_dropped_regions_are_the_same_with_the_own_patch_prefilter(monkeypatch):
+    """The dropped-region test skips the points within reach of their own
+    patch's centroid before it asks the KD-tree (bunny points, K = 807: 13-15
+    -> 4 ms a check): the same points, round by round, on bun000 at K = 400
+    (measured: 107, 108 and 91 points, then none)."""
+    import topoest_cl.pipeline as P
+
+    orig = P._dropped_regions
+    seen = []
+
+    def both(prep, res, k, labels=None):
+        assert labels is not None and labels.shape == (prep.surface.points.shape[0],)
+        # the gate off (a patch left out), so that every round is compared
+        gated = type("R", (), {"stats": {**res.stats, "isolated_patches": 1}, "initial_vertices": res.initial_vertices, "faces": res.faces})
+        a, b = orig(prep, gated, k, labels), orig(prep, gated, k)
+        np.testing.assert_array_equal(a, b)
+        seen.append(int(a.sum()))
+        return orig(prep, res, k, labels)
+
+    monkeypatch.setattr(P, "_dropped_regions", both)
+    estimate(data_file("bun000.ply"), 400)
+    assert len(seen) >= 2 and max(seen) > 50

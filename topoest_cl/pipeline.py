@@ -739,13 +739,15 @@ COVER_MIN_ROWS = 2.0
 COVER_ROUNDS = 3
 
 
-def _dropped_regions(prep: _Prepared, res: TopologyResult, k: int) -> np.ndarray:
+def _dropped_regions(prep: _Prepared, res: TopologyResult, k: int, labels: np.ndarray | None = None) -> np.ndarray:
     """``(n,) bool``: surface points of regions the fan mesh of ``res`` (from
     ``k`` patches) dropped (:data:`COVER_FAR`, :data:`COVER_MIN_SHARE`): a
     flap of data joined to the rest only by necks narrower than a patch,
     whose patches the dual cut off (bun000's silhouette at K = 400: 106
     points 7 % of the diagonal off).  Looked for only where the dual left a
-    patch out."""
+    patch out.  ``labels (n,)``: the points' patches in ``res`` (its first
+    vertices are their centroids, -1 for none), to skip the points near
+    their own."""
     from scipy.sparse import coo_matrix
     from scipy.sparse.csgraph import connected_components
     from scipy.spatial import cKDTree
@@ -762,8 +764,14 @@ def _dropped_regions(prep: _Prepared, res: TopologyResult, k: int) -> np.ndarray
     thr = COVER_FAR * float(np.linalg.norm(v[e[:, 0]] - v[e[:, 1]], axis=1).mean())
     least = max(COVER_MIN_POINTS, int(COVER_MIN_SHARE * n / k))
     # a point within thr of a mesh vertex is within thr of the mesh: the
-    # exact distance only for the rest (bunny points, K = 807: 31 -> 9 ms)
-    far = cKDTree(v).query(sp, distance_upper_bound=thr, workers=-1)[0] > thr
+    # exact distance only for the rest (bunny points, K = 807: 31 -> 9 ms),
+    # and first its own patch's centroid (bunny points, K = 807: 13-15 ->
+    # 4 ms a check, the same points)
+    far = np.ones(n, bool)
+    if labels is not None:
+        own = labels >= 0
+        far[own] = np.einsum("ij,ij->i", *(sp[own] - v[labels[own]],) * 2) > thr * thr
+    far[far] = cKDTree(v).query(sp[far], distance_upper_bound=thr, workers=-1)[0] > thr
     if far.sum() < least:
         return out
     far[far] = np.abs(point_to_mesh(sp[far], v, f)) > thr
@@ -803,7 +811,7 @@ def _cover_rounds(prep: _Prepared, k: int, rounds: tuple, ref: tuple[int, bool] 
     loop), the one that leaves the fewest such points is kept, the given one
     where none leaves fewer.  Returns the result and the number of rounds run."""
     cur = rounds
-    lost = _dropped_regions(prep, cur[0], cur[2].k)
+    lost = _dropped_regions(prep, cur[0], cur[2].k, cur[3])
     best, best_lost = cur, int(lost.sum())
     shape0 = _shape(cur[0])
     n_round = 0
@@ -822,7 +830,7 @@ def _cover_rounds(prep: _Prepared, k: int, rounds: tuple, ref: tuple[int, bool] 
         if ref is not None and _shape_differs(res2, ref) or ref is None and (_shape(res2)[0], _shape(res2)[2]) != (shape0[0], shape0[2]):
             break
         cur = (res2, coarse2, part2, labels2, refined + int(patches.size) + more)
-        lost = _dropped_regions(prep, res2, part2.k)
+        lost = _dropped_regions(prep, res2, part2.k, labels2)
         if lost.sum() < best_lost:
             best, best_lost = cur, int(lost.sum())
     return best, n_round
