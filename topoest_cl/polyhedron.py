@@ -155,13 +155,20 @@ def umbrella_candidates(centroids: np.ndarray, normals: np.ndarray, pairs: np.nd
     return np.stack([r[ok], a[ok], b[ok]], 1)
 
 
+def _border_neighbours(b: np.ndarray) -> dict[int, list[int]]:
+    """Each vertex of border edges ``b (B, 2)``: its neighbours along them
+    (two on a loop)."""
+    out: dict[int, list[int]] = {}
+    for u, v in b.tolist():
+        out.setdefault(u, []).append(v)
+        out.setdefault(v, []).append(u)
+    return out
+
+
 def boundary_loops(faces: np.ndarray) -> list[list[int]]:
     e, c, _ = edges_of(faces)
     b = e[c == 1]
-    nxt: dict[int, list[int]] = {}
-    for u, v in b.tolist():
-        nxt.setdefault(u, []).append(v)
-        nxt.setdefault(v, []).append(u)
+    nxt = _border_neighbours(b)
     seen: set[tuple[int, int]] = set()
     loops = []
     for u, v in b.tolist():
@@ -833,11 +840,7 @@ def _bridge_cut_off(faces: np.ndarray, drop: np.ndarray, centroids: np.ndarray, 
         return []
     k = centroids.shape[0]
     e_all, c_all, fe_all = edges_of(faces)
-    bord = e_all[c_all == 1]
-    nbr: dict[int, list[int]] = {}
-    for u, v in bord.tolist():
-        nbr.setdefault(u, []).append(v)
-        nbr.setdefault(v, []).append(u)
+    nbr = _border_neighbours(e_all[c_all == 1])
     apex = _border_apex(faces, e_all, c_all, fe_all)
     edge_set = set(map(tuple, e_all.tolist()))
     in_rest = np.zeros(k, bool)
