@@ -946,6 +946,18 @@ def test_a_flap_joined_by_necks_narrower_than_a_patch_is_meshed(k):
     assert d.max() < 0.03
 
 
+def test_a_fold_round_of_the_reference_shape_beats_the_first_mesh():
+    """Random K and seeds on the data files (795 draws): the rocker arm
+    points at K = 32, seed 15069, came out of genus 1 with a hole.  Its
+    reference is closed; the shape rounds did not close the first mesh, and
+    the second fold round's, closed and with no face against the data, was
+    passed over for having another shape than the first.  A round of the
+    reference's shape now beats every round not of it."""
+    r = estimate(io.read_mesh(data_file("rocker-arm.obj"))[0], 32, seed=15069)
+    assert_cts(r, genus=1, loops=0)
+    assert r.stats["reference_genus"] == 1 and r.stats["fold_rounds"] >= 1 and r.stats["faces_against"] == 0
+
+
 def test_a_fold_round_does_not_drop_a_region_again():
     """bun000 at K = 200, seed 0: the cover rounds left no region off the
     mesh, then a fold round's finer patches cut one off again (20 points

@@ -367,8 +367,15 @@ def _mesh_refined(prep: _Prepared, part, k: int, **kw) -> TopologyResult:
                 ad = side
         t_adapt = time.perf_counter() - t0
         n_against = int(ad.against_springs.sum())
-        if best is None or (n_against < best[0] and _same_shape(_shape(res), shape0, ref, first[0] >= FOLD_RESHAPE_AGAINST)):
-            best = (n_against, res, ad, t_adapt, coarse, refined)
+        # a round of the reference's shape beats every round not of it (the
+        # rocker arm points, K = 32, seed 15069: the first mesh of genus 1
+        # had a hole, the second fold round none and no face against, and
+        # the first was kept for its shape)
+        on_ref = ref is not None and not _shape_differs(res, ref)
+        if best is None or (on_ref and not best[6]) or (
+            on_ref == best[6] and n_against < best[0] and _same_shape(_shape(res), shape0, ref, first[0] >= FOLD_RESHAPE_AGAINST)
+        ):
+            best = (n_against, res, ad, t_adapt, coarse, refined, on_ref)
         if first is None:
             first = best
         if n_against == 0 or attempt == FOLD_ROUNDS:
@@ -407,14 +414,14 @@ def _mesh_refined(prep: _Prepared, part, k: int, **kw) -> TopologyResult:
             break
         refined += int(fold_patches.size) + more
         fold_rounds += 1
-    if best[0] > FOLD_GAIN * first[0]:
+    if best[0] > FOLD_GAIN * first[0] and best[6] == first[6]:
         # the rounds did not resolve the folds: the first mesh stands (a
         # 100 x 100 x 1 plate's rim, which patches wrap at any K here: K =
         # 1500, seed 1, went 115 -> 149 -> 132 -> 108 faces against by its
         # own normals, and 1 -> 9 -> 14 -> 19 by the box's; the bunny's
         # ears at K = 50-800 came down to 0 in 1-5 rounds, up and down)
         best = first
-    n_against, res, ad, t_adapt, coarse, refined = best
+    n_against, res, ad, t_adapt, coarse, refined, _ = best
     t_refine = time.perf_counter() - t_all - t_adapt - shape["reference"] if refined else None
     res.stats["fold_rounds"] = fold_rounds
     res.stats["fold_round_failed"] = int(fold_failed)
