@@ -449,6 +449,63 @@ def test_sliver_pass_lifts_the_smallest_angles(bunny_points):
     assert (probes_against(b.vertices, n0) >= 3).all() and (probes_against(a.vertices, n1) <= 1).all()
 
 
+def _grid_mesh(n: int = 5):
+    """A flat n x n grid of unit squares, two triangles each: positions
+    ``(n*n, 3)`` on z = 0, faces oriented to +z, and its border nodes."""
+    i, j = np.meshgrid(np.arange(n), np.arange(n), indexing="ij")
+    x = np.stack([i.ravel(), j.ravel(), np.zeros(n * n)], axis=1).astype(np.float64)
+    v = (i[:-1, :-1] * n + j[:-1, :-1]).ravel()
+    f = np.concatenate([np.stack([v, v + n, v + n + 1], 1), np.stack([v, v + n + 1, v + 1], 1)])
+    border = (x[:, 0] == 0) | (x[:, 0] == n - 1) | (x[:, 1] == 0) | (x[:, 1] == n - 1)
+    return x, f, border
+
+
+def test_sliver_pass_sends_a_node_back_where_no_move_helps():
+    """A border node the springs slid along the border (bun000, K = 400,
+    seed 4: 1.6 mm, a face of 3.8 degrees that was 12.5 in the fan mesh) is
+    held by the sliver pass, which moves border nodes only along the data's
+    border band; with ``home`` the node goes back where the springs found
+    it, once the moves round each node are done.  Interior nodes still take
+    their own moves first: without a border sliver the result is the same
+    with and without ``home``."""
+    from topoest_cl.adapt import _relax_slivers, vertex_faces
+    from topoest_cl.report import triangle_angles
+
+    x0, f, border = _grid_mesh()
+    e = edges_of(f)[0]
+    indptr, nbr, _ = csr_adjacency(len(x0), e, np.zeros(len(e)))
+    up = np.tile([0.0, 0.0, 1.0], (len(x0), 1))
+    ref = np.tile([0.0, 0.0, 1.0], (len(f), 1))
+
+    def plane(q):
+        q = np.asarray(q, np.float64).copy()
+        q[:, 2] = 0.0
+        return q, np.tile([0.0, 0.0, 1.0], (len(q), 1))
+
+    def run(x, home):
+        return _relax_slivers(x, f, up, ref, indptr, nbr, border, plane, 20.0, vf=vertex_faces(f, len(x)), home=home)
+
+    slid = x0.copy()
+    slid[2, 1] += 0.9  # node (2, 0) 0.9 of an edge along the border
+    before = triangle_angles(slid, f).min()
+    held, moved_held, _ = run(slid, None)
+    back, moved_back, turned = run(slid, x0)
+    # held (a border node, no band): its neighbours' moves lift it to 13.7 only
+    assert before < 10.0 and triangle_angles(held, f).min() < 15.0
+    assert moved_back >= 1 and turned == 0
+    assert triangle_angles(back, f).min() >= 20.0
+    # back towards home (all or half of the way: the neighbours moved first)
+    assert np.linalg.norm(back[2] - x0[2]) <= 0.5 * np.linalg.norm(slid[2] - x0[2]) + 1e-12
+    # an interior node pushed aside: its own moves mend it, home or not
+    pushed = x0.copy()
+    pushed[12, :2] += [0.85, 0.2]
+    assert triangle_angles(pushed, f).min() < 20.0
+    a, na, _ = run(pushed, None)
+    b, nb_, _ = run(pushed, x0)
+    assert na == nb_ >= 1 and triangle_angles(a, f).min() >= 20.0
+    np.testing.assert_array_equal(a, b)
+
+
 def _sliver_case(rng, fan_mesh, c=27):
     """Candidate moves of 40 nodes of the sphere's fan mesh, as the sliver
     pass makes them, some next to a neighbour (a needle of a triangle) or on

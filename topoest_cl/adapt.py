@@ -917,6 +917,12 @@ SLIVER_EXACT_MARGIN = 0.01
 SLIVER_MEAN_STEPS = (1.0, 0.5, 0.25)
 SLIVER_RADII = (0.1, 0.2, 0.35)
 SLIVER_DIRECTIONS = 8
+#: Where slivers are left, their nodes (border ones too) may go these
+#: fractions of the way back to where the springs found them
+#: (:func:`_relax_slivers` with ``home``; bun000, K = 400, seed 4: a border
+#: node the springs took 1.6 mm along the border left a face of 3.8
+#: degrees, 12.5 in the fan mesh).
+SLIVER_HOME_STEPS = (1.0, 0.5)
 
 
 # the ring's directions' cosines and sines, (SLIVER_DIRECTIONS, 2)
@@ -941,6 +947,18 @@ def _candidate_moves(x: np.ndarray, nrm: np.ndarray, ids: np.ndarray, indptr: np
     pq, nq = project(q.reshape(-1, 3))
     pq, nq = pq.reshape(q.shape), nq.reshape(q.shape)
     nq *= np.where((nq * nn[None]).sum(axis=2) < 0, -1.0, 1.0)[..., None]
+    return pq, nq
+
+
+def _home_moves(x: np.ndarray, nrm: np.ndarray, ids: np.ndarray, home: np.ndarray, project) -> tuple[np.ndarray, np.ndarray]:
+    """The sliver pass's moves back home: nodes ``ids`` ``(N,)`` the
+    fractions :data:`SLIVER_HOME_STEPS` of the way to ``home (V, 3)``,
+    projected -> positions and normals ``(C, N, 3)`` as
+    :func:`_candidate_moves`."""
+    q = np.stack([x[ids] + t * (home[ids] - x[ids]) for t in SLIVER_HOME_STEPS])
+    pq, nq = project(q.reshape(-1, 3))
+    pq, nq = pq.reshape(q.shape), nq.reshape(q.shape)
+    nq *= np.where((nq * nrm[ids][None]).sum(axis=2) < 0, -1.0, 1.0)[..., None]
     return pq, nq
 
 
@@ -1081,7 +1099,7 @@ class SliverScores:
 
 
 def _relax_slivers(x, f, onrm, ref, indptr, nbr, on_border, project, target: float, stuck=None, rounds: int = 20, slide=None, scorer=None,
-                   vf=None):
+                   vf=None, home=None):
     """Nodes of triangles with an angle below ``target`` degrees (left by the
     springs: a node stopped by the fold guard, two junctions close together
     on a sharp bend) each try a few moves in their tangent plane (towards
@@ -1099,7 +1117,10 @@ def _relax_slivers(x, f, onrm, ref, indptr, nbr, on_border, project, target: flo
     border the springs leave thin faces (bunny points, K = 800, seed 4:
     17.8 degrees without).  ``scorer``: the candidates' scores on a device
     (:class:`SliverScores`; None: :func:`sliver_scores_reference`).
-    ``vf``: :func:`vertex_faces` of ``f``, if already at hand.
+    ``vf``: :func:`vertex_faces` of ``f``, if already at hand.  ``home``
+    ``(V, 3)``: where slivers are left after those rounds, their nodes
+    (border ones too) try going back towards these places, where the
+    springs found them (:data:`SLIVER_HOME_STEPS`), by the same rule.
     Returns positions, the number of nodes moved and of faces turned over."""
     x, onrm = x.copy(), onrm.copy()
     n = len(x)
@@ -1129,55 +1150,64 @@ def _relax_slivers(x, f, onrm, ref, indptr, nbr, on_border, project, target: flo
     own = np.repeat(np.arange(n), deg)
     de = np.take(x, nbr, axis=0) - np.take(x, own, axis=0)
     mean_edge = np.bincount(own, weights=np.sqrt(np.einsum("ij,ij->i", de, de)), minlength=n) / np.maximum(deg, 1)
-    for _ in range(rounds):
-        bad = ang < target
-        if not bad.any():
-            break
-        move = np.zeros(n, bool)
-        move[f[bad].reshape(-1)] = True
-        move &= ~on_border | (slide[0] if slide is not None else False)
-        ids = np.flatnonzero(move)
-        if ids.size == 0:
-            break
-        # (node, triangle around it) pairs, grouped by node
-        cnt = vf_ptr[ids + 1] - vf_ptr[ids]
-        start = np.r_[0, np.cumsum(cnt)[:-1]]
-        slot = np.repeat(vf_ptr[ids] - start, cnt) + np.arange(cnt.sum())
-        owner = np.repeat(np.arange(ids.size), cnt)
-        pf, pc = order[slot] // 3, order[slot] % 3
-        w0 = np.minimum.reduceat(ang[pf], start)
-        pq, nq = _candidate_moves(x, onrm, ids, indptr, nbr, mean_edge[ids], project)
-        lost = np.zeros(pq.shape[:2], bool)
-        if slide is not None and on_border[ids].any():
-            # a border node's candidates go back onto the data's border
-            sb = np.flatnonzero(on_border[ids])
-            qb = slide[1](x, ids[sb], pq[:, sb]).reshape(-1, 3)
-            lost[:, sb] = np.isnan(qb).any(axis=1).reshape(len(pq), -1)
-            pb, nb_ = project(np.where(np.isnan(qb), 0.0, qb))
-            nb_ *= np.where((nb_ * np.repeat(onrm[ids[sb]][None], len(pq), axis=0).reshape(-1, 3)).sum(axis=1) < 0, -1.0, 1.0)[:, None]
-            pq[:, sb], nq[:, sb] = pb.reshape(len(pq), -1, 3), nb_.reshape(len(pq), -1, 3)
-        score = (scorer or sliver_scores_reference)(pq, nq, x[f[pf]], onrm[f[pf]], ref[pf], pc, ~folded0[pf], start)
-        score[lost] = -1.0
-        best = score.argmax(axis=0)
-        keep = score[best, np.arange(ids.size)] > w0
-        p, nn = pq[best, np.arange(ids.size)], nq[best, np.arange(ids.size)]
-        # an independent set of the improving nodes moves (no triangle has
-        # two of them, so each one's score is exact): the lowest angle first
-        prio = np.where(keep, 360.0 - w0 + 1e-9 * np.arange(ids.size), -1.0)
-        pn = np.full(n, -1.0)
-        pn[ids] = prio
-        nb_max = np.full(ids.size, -1.0)
-        cnt_n = deg[ids]
-        slot_n = np.repeat(indptr[ids] - np.r_[0, np.cumsum(cnt_n)[:-1]], cnt_n) + np.arange(cnt_n.sum())
-        np.maximum.at(nb_max, np.repeat(np.arange(ids.size), cnt_n), pn[nbr[slot_n]])
-        keep &= prio > nb_max
-        if not keep.any():
-            break
-        sel = ids[keep]
-        x[sel], onrm[sel] = p[keep], nn[keep]
-        loc = np.unique(pf[keep[owner]])
-        ang[loc] = np.where(_against(_face_normals(x, f[loc]), f[loc], onrm), -1.0, triangle_angles(x, f[loc]).min(axis=1))
-        moved_any[sel] = True
+    # first the moves around each node; then, where slivers are left, the
+    # moves back towards ``home``
+    for back in (False, True)[: 2 if home is not None else 1]:
+        for _ in range(rounds):
+            bad = ang < target
+            if not bad.any():
+                break
+            move = np.zeros(n, bool)
+            move[f[bad].reshape(-1)] = True
+            if back:
+                move &= (home != x).any(axis=1)
+            else:
+                move &= ~on_border | (slide[0] if slide is not None else False)
+            ids = np.flatnonzero(move)
+            if ids.size == 0:
+                break
+            # (node, triangle around it) pairs, grouped by node
+            cnt = vf_ptr[ids + 1] - vf_ptr[ids]
+            start = np.r_[0, np.cumsum(cnt)[:-1]]
+            slot = np.repeat(vf_ptr[ids] - start, cnt) + np.arange(cnt.sum())
+            owner = np.repeat(np.arange(ids.size), cnt)
+            pf, pc = order[slot] // 3, order[slot] % 3
+            w0 = np.minimum.reduceat(ang[pf], start)
+            if back:
+                pq, nq = _home_moves(x, onrm, ids, home, project)
+            else:
+                pq, nq = _candidate_moves(x, onrm, ids, indptr, nbr, mean_edge[ids], project)
+            lost = np.zeros(pq.shape[:2], bool)
+            if slide is not None and not back and on_border[ids].any():
+                # a border node's candidates go back onto the data's border
+                sb = np.flatnonzero(on_border[ids])
+                qb = slide[1](x, ids[sb], pq[:, sb]).reshape(-1, 3)
+                lost[:, sb] = np.isnan(qb).any(axis=1).reshape(len(pq), -1)
+                pb, nb_ = project(np.where(np.isnan(qb), 0.0, qb))
+                nb_ *= np.where((nb_ * np.repeat(onrm[ids[sb]][None], len(pq), axis=0).reshape(-1, 3)).sum(axis=1) < 0, -1.0, 1.0)[:, None]
+                pq[:, sb], nq[:, sb] = pb.reshape(len(pq), -1, 3), nb_.reshape(len(pq), -1, 3)
+            score = (scorer or sliver_scores_reference)(pq, nq, x[f[pf]], onrm[f[pf]], ref[pf], pc, ~folded0[pf], start)
+            score[lost] = -1.0
+            best = score.argmax(axis=0)
+            keep = score[best, np.arange(ids.size)] > w0
+            p, nn = pq[best, np.arange(ids.size)], nq[best, np.arange(ids.size)]
+            # an independent set of the improving nodes moves (no triangle has
+            # two of them, so each one's score is exact): the lowest angle first
+            prio = np.where(keep, 360.0 - w0 + 1e-9 * np.arange(ids.size), -1.0)
+            pn = np.full(n, -1.0)
+            pn[ids] = prio
+            nb_max = np.full(ids.size, -1.0)
+            cnt_n = deg[ids]
+            slot_n = np.repeat(indptr[ids] - np.r_[0, np.cumsum(cnt_n)[:-1]], cnt_n) + np.arange(cnt_n.sum())
+            np.maximum.at(nb_max, np.repeat(np.arange(ids.size), cnt_n), pn[nbr[slot_n]])
+            keep &= prio > nb_max
+            if not keep.any():
+                break
+            sel = ids[keep]
+            x[sel], onrm[sel] = p[keep], nn[keep]
+            loc = np.unique(pf[keep[owner]])
+            ang[loc] = np.where(_against(_face_normals(x, f[loc]), f[loc], onrm), -1.0, triangle_angles(x, f[loc]).min(axis=1))
+            moved_any[sel] = True
     # turned against their reference (for stuck faces: the fan mesh's normal)
     t0 = np.flatnonzero(folded0)
     turned = int(((_face_normals(x, f[t0]) * ref[t0]).sum(axis=1) <= 0).sum())
@@ -1576,6 +1606,7 @@ def adapt(
     fan_folded = _against(fn0, f, onrm)
     x_setup = x
     x, nrm, unfolded = _untangle(x, f, onrm, indptr, nbr, on_border, project_once, fan_folded)
+    x_home = x.copy()  # where the springs start: the sliver pass may send a node back
     unfolded += side_turned
     # the samples nearest the nodes, already found, serve the first step
     # unless the unfolding moved nodes (one search of two, of three, saved)
@@ -1757,7 +1788,8 @@ def adapt(
         dev = _device.get_device(device) if use_kernel else None
         scorer = SliverScores(dev) if dev is not None and dev.has_fp64 else None
         try:
-            x, slivers, turned = _relax_slivers(x, f, nrm, ref, indptr, nbr, on_border, project_once, sliver_deg, stuck, slide=slide, scorer=scorer, vf=vf)
+            x, slivers, turned = _relax_slivers(x, f, nrm, ref, indptr, nbr, on_border, project_once, sliver_deg, stuck, slide=slide, scorer=scorer, vf=vf,
+                                                home=x_home)
         finally:
             if scorer is not None:
                 scorer.release()
