@@ -946,16 +946,38 @@ def test_a_flap_joined_by_necks_narrower_than_a_patch_is_meshed(k):
     assert d.max() < 0.03
 
 
-def test_a_fold_round_of_the_reference_shape_beats_the_first_mesh():
+def test_a_fold_round_of_the_reference_shape_beats_the_first_mesh(monkeypatch):
     """Random K and seeds on the data files (795 draws): the rocker arm
     points at K = 32, seed 15069, came out of genus 1 with a hole.  Its
     reference is closed; the shape rounds did not close the first mesh, and
     the second fold round's, closed and with no face against the data, was
     passed over for having another shape than the first.  A round of the
-    reference's shape now beats every round not of it."""
+    reference's shape now beats every round not of it.  (Here without the
+    reference's partition, which the shape rounds now mesh first, as an
+    input mesh has none.)"""
+    import topoest_cl.pipeline as P
+
+    orig = P._reference_shape
+    monkeypatch.setattr(P, "_reference_shape", lambda *a, keep=None, **kw: orig(*a, **kw))
     r = estimate(io.read_mesh(data_file("rocker-arm.obj"))[0], 32, seed=15069)
     assert_cts(r, genus=1, loops=0)
     assert r.stats["reference_genus"] == 1 and r.stats["fold_rounds"] >= 1 and r.stats["faces_against"] == 0
+
+
+@pytest.mark.parametrize("k, seed", [(19, 5719), (9, 93270), (8, 71785)])
+def test_the_reference_partition_is_meshed_where_no_shape_round_reaches_its_shape(k, seed):
+    """Random K from 8 up (164 draws): the rocker arm points at K = 9 and
+    19 came out of genus 0 with a hole, or genus 1 with one, after every
+    shape round (up to 1.7 K patches).  The reference's own partition (4 K
+    patches), whose dual has the reference's shape, is meshed then.  At K =
+    8 the reference itself had lost the handle, at 32 patches and at 64: it
+    has at least 128 (:data:`~topoest_cl.pipeline.REF_MIN_PATCHES`) now."""
+    import topoest_cl.pipeline as P
+
+    r = estimate(io.read_mesh(data_file("rocker-arm.obj"))[0], k, seed=seed)
+    assert_cts(r, genus=1, loops=0)
+    assert r.stats["reference_genus"] == 1
+    assert r.stats["shape_rounds"] > P.SHAPE_ROUNDS and r.stats["patches"] >= P.REF_MIN_PATCHES
 
 
 def test_a_fold_round_does_not_drop_a_region_again():

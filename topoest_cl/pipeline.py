@@ -328,8 +328,9 @@ def _mesh_refined(prep: _Prepared, part, k: int, **kw) -> TopologyResult:
     kw0 = {"device": kw["device"], "seed": kw["seed"]}
     t_all = time.perf_counter()
     res, coarse, part, labels, refined = _topology_rounds(prep, part, k, **kw0)
-    ref, t_ref = _reference_shape(prep, part, k, **kw0)
-    (res, coarse, part, labels, refined), n_shape = _shape_rounds(prep, k, (res, coarse, part, labels, refined), ref, **kw0)
+    kept: dict = {}
+    ref, t_ref = _reference_shape(prep, part, k, keep=kept, **kw0)
+    (res, coarse, part, labels, refined), n_shape = _shape_rounds(prep, k, (res, coarse, part, labels, refined), ref, ref_part=kept.get("partition"), **kw0)
     (res, coarse, part, labels, refined), n_handle = _handle_rounds(prep, k, (res, coarse, part, labels, refined), ref, **kw0)
     (res, coarse, part, labels, refined), n_cover = _cover_rounds(prep, k, (res, coarse, part, labels, refined), ref, **kw0)
     shape = {"reference_genus": -1 if ref is None else ref[0], "shape_rounds": n_shape, "handle_rounds": n_handle, "cover_rounds": n_cover, "reference": t_ref}
@@ -581,17 +582,24 @@ REF_POINTS_PER_PATCH = 25
 #: 10,000, seeds 1-3: the same shape, genus 1 and closed, in 3.9-5.8 s
 #: against 9.6-14.2 s at 40,000 patches)
 REF_MAX_PATCHES = 20_000
+#: ... and at least this many patches where that many have
+#: REF_POINTS_PER_PATCH points (more doublings at a coarse K: the rocker
+#: arm points at K = 8 and 9, seeds drawn at random: 4 K patches lost the
+#: handle at 5 of 7, 64 at 1 of them, 128 at none)
+REF_MIN_PATCHES = 128
 
 
-def _reference_shape(prep: _Prepared, part, k: int, *, device, seed: int) -> tuple[tuple[int, bool] | None, float]:
+def _reference_shape(prep: _Prepared, part, k: int, *, device, seed: int, keep: dict | None = None) -> tuple[tuple[int, bool] | None, float]:
     """The genus and closedness the mesh at ``k`` is to have, and the seconds
     it took: an input mesh's own (where it has a genus); for a point cloud
     the dual's of ``part`` with every patch split in two, twice (a patch half
     as wide keeps handles and thin parts that large ones lose: the rocker arm
     points, genus 1 so at K = 50-70 and every one of 10 seeds, where K
     itself lost it at 5 of 30), once where 4 ``k`` patches would have under
-    :data:`REF_POINTS_PER_PATCH` points or be over :data:`REF_MAX_PATCHES`;
-    None where 2 ``k`` would have too few points."""
+    :data:`REF_POINTS_PER_PATCH` points or be over :data:`REF_MAX_PATCHES`,
+    more often where 4 ``k`` is under :data:`REF_MIN_PATCHES`; None where
+    2 ``k`` would have too few points.  ``keep``: gets the
+    point cloud's finer partition as ``keep["partition"]``."""
     from .partition import refine
 
     t0 = time.perf_counter()
@@ -602,7 +610,8 @@ def _reference_shape(prep: _Prepared, part, k: int, *, device, seed: int) -> tup
             return None, time.perf_counter() - t0
         return (shape[0], shape[1] == 0), time.perf_counter() - t0
     n = surface.points.shape[0]
-    doublings = next((d for d in range(REF_DOUBLINGS, 0, -1)
+    most = max(REF_DOUBLINGS, int(np.ceil(np.log2(REF_MIN_PATCHES / part.k))))
+    doublings = next((d for d in range(most, 0, -1)
                       if (2**d) * part.k * REF_POINTS_PER_PATCH <= n and (d == 1 or (2**d) * part.k <= REF_MAX_PATCHES)), 0)
     if not doublings:
         return None, time.perf_counter() - t0
@@ -612,6 +621,8 @@ def _reference_shape(prep: _Prepared, part, k: int, *, device, seed: int) -> tup
     # (edge flips leave the shape as it is: 10^6 points, K = 10,000, 1.2 s
     # of the reference's 14 at 40,000 patches)
     dual = _dual_stage(prep, fine, fine.k, {}, flip_valence=False)[-1]
+    if keep is not None:
+        keep["partition"] = fine
     shape = surface_shape(dual.faces) if len(dual.faces) else None
     if shape is None or shape[0] < 0:
         return None, time.perf_counter() - t0
@@ -626,7 +637,8 @@ def _shape_differs(res: TopologyResult, ref: tuple[int, bool]) -> bool:
     return int(res.stats["genus"]) != genus or (closed and int(res.stats["boundary_loops"]) > 0)
 
 
-def _shape_rounds(prep: _Prepared, k: int, rounds: tuple, ref: tuple[int, bool] | None, *, device, seed: int, fill: bool = True) -> tuple[tuple, int]:
+def _shape_rounds(prep: _Prepared, k: int, rounds: tuple, ref: tuple[int, bool] | None, *, device, seed: int, fill: bool = True,
+                  ref_part=None) -> tuple[tuple, int]:
     """``rounds`` (:func:`_topology_rounds`' result) as it is where its mesh
     has the shape ``ref`` (:func:`_reference_shape`; None: any) and under
     :data:`FILL_MIN_SHARE` of its patches are left without a junction; else, at most :data:`SHAPE_ROUNDS` times, the
@@ -640,7 +652,10 @@ def _shape_rounds(prep: _Prepared, k: int, rounds: tuple, ref: tuple[int, bool] 
     with the fewest such patches, else the given one; and the number of
     rounds run.  ``fill=False``: for the shape only (the fold rounds, which
     go by faces against the data: bun000 at K = 2,521, seed 77671, ran 3
-    such rounds more for nothing, 1 s)."""
+    such rounds more for nothing, 1 s).  ``ref_part``: the reference's own
+    partition, meshed where no round has the reference's shape (the rocker
+    arm points at K = 9-19, 3 seeds of 164 draws: genus 1 with a hole, or
+    genus 0, after the rounds at up to 1.7 ``k`` patches)."""
     from .metrics import point_to_mesh
     from .partition import refine
 
@@ -678,6 +693,18 @@ def _shape_rounds(prep: _Prepared, k: int, rounds: tuple, ref: tuple[int, bool] 
                 return cur, n_round
         elif not wrong:
             break  # a round for such patches alone that left no fewer: the next would not either
+    if best is None and wrong and ref_part is not None:
+        # the reference's partition, whose dual has the reference's shape
+        # (its pieces too small to stand alone judged at its own K, as the
+        # reference's were: at K they would be most of its patches)
+        n_round += 1
+        try:
+            res2, coarse2, labels2 = _mesh(prep, ref_part, ref_part.k, refine_openings=False, device=device, seed=seed)
+        except RuntimeError:
+            res2 = None
+        if res2 is not None and fits(res2):
+            res2.k = k
+            best = (res2, coarse2, ref_part, labels2, rounds[4] + ref_part.k - rounds[2].k)
     return (rounds if best is None else best), n_round
 
 
