@@ -141,6 +141,20 @@ def test_a_hole_off_the_data_border_is_refined_not_kept():
     assert r.stats["patches_refined"] > 0
 
 
+
+@pytest.mark.parametrize("name, n, sample, k, seed, genus", [
+    ("torus", 16000, 2, 6, 90500, 1),
+    ("double_torus", 24000, 3, 7, 54959, 2),
+])
+def test_patches_too_coarse_for_any_model_are_split_until_one_exists(name, n, sample, k, seed, genus):
+    """Random K from 6 on the synthetic shapes (747 draws): a torus at K =
+    6-8 raised "no junctions found", a double torus at K = 6-12 crashed in
+    the orientation of an empty fan mesh.  Every patch is split in two now,
+    up to three times, until the patches give a polyhedral model."""
+    r = estimate(getattr(shapes, name)(n, seed=sample), k, seed=seed)
+    assert_cts(r, genus=genus, loops=0)
+    assert r.stats["patches"] > 2 * k and r.stats["patches_refined"] >= k
+
 @pytest.mark.parametrize("k", [50, 200, 800])
 def test_open_cylinder(k):
     assert_cts(estimate(shapes.open_cylinder(), k), genus=0, loops=2)

@@ -325,9 +325,24 @@ def _mesh_refined(prep: _Prepared, part, k: int, **kw) -> TopologyResult:
     counts those left, ``stats["fold_rounds"]`` the rounds run."""
     from .adapt import adapt
 
+    from .partition import refine
+
     kw0 = {"device": kw["device"], "seed": kw["seed"]}
     t_all = time.perf_counter()
-    res, coarse, part, labels, refined = _topology_rounds(prep, part, k, **kw0)
+    doubled = 0
+    for attempt in range(COARSE_DOUBLINGS + 1):
+        # patches too coarse for any polyhedral model (a torus at K = 6-8,
+        # a double torus at K = 6-12) are each split in two, and again
+        try:
+            res, coarse, part, labels, refined = _topology_rounds(prep, part, k, **kw0)
+            break
+        except RuntimeError:
+            finer = refine(prep.surface.points, part, np.arange(part.k), **kw0) if attempt < COARSE_DOUBLINGS else part
+            if finer is part:
+                raise
+            doubled += finer.k - part.k
+            part = finer
+    refined += doubled
     kept: dict = {}
     ref, t_ref = _reference_shape(prep, part, k, keep=kept, **kw0)
     (res, coarse, part, labels, refined), n_shape = _shape_rounds(prep, k, (res, coarse, part, labels, refined), ref, ref_part=kept.get("partition"), **kw0)
@@ -504,6 +519,9 @@ def _finish(res: TopologyResult, coarse: np.ndarray, refined: int, t_refine: flo
 
 #: Rounds of local refinement where faces are left against the surface after adaptation.
 FOLD_ROUNDS = 5
+#: Where the patches give no polyhedral model at all, every one is split in
+#: two, at most this many times.
+COARSE_DOUBLINGS = 3
 #: Where the first mesh leaves at least this many faces turned over and no
 #: reference shape exists, a fold round may close its loops (:func:`_same_shape`).
 FOLD_RESHAPE_AGAINST = 10
@@ -1030,6 +1048,9 @@ def _mesh(
     junctions = surface.project(cents[df].mean(axis=1), allowed=df, labels=labels)
     cproj = surface.project(cents, allowed=np.arange(kk)[:, None], labels=labels)
     fan = fan_triangulate(df, kk)
+    if fan.size == 0:
+        # dual triangles that share no edge (a double torus at K = 6-12)
+        raise RuntimeError("no triangle mesh: no two junctions are joined (too few patches for this surface?)")
     verts = np.concatenate([cproj, junctions])
     vmap = np.full(verts.shape[0], -1, np.int64)
     vused = np.zeros(verts.shape[0], bool)
