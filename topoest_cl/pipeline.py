@@ -324,7 +324,6 @@ def _mesh_refined(prep: _Prepared, part, k: int, **kw) -> TopologyResult:
     :data:`FOLD_GAIN` of the first one's, else the first.  ``stats["faces_against"]``
     counts those left, ``stats["fold_rounds"]`` the rounds run."""
     from .adapt import adapt
-
     from .partition import refine
 
     kw0 = {"device": kw["device"], "seed": kw["seed"]}
