@@ -978,17 +978,20 @@ def test_a_fold_round_of_the_reference_shape_beats_the_first_mesh(monkeypatch):
     assert r.stats["reference_genus"] == 1 and r.stats["fold_rounds"] >= 1 and r.stats["faces_against"] == 0
 
 
-@pytest.mark.parametrize("k, seed", [(19, 5719), (9, 93270), (8, 71785)])
-def test_the_reference_partition_is_meshed_where_no_shape_round_reaches_its_shape(k, seed):
+@pytest.mark.parametrize("mode, k, seed", [("points", 19, 5719), ("points", 9, 93270), ("points", 8, 71785), ("mesh", 8, 56347)])
+def test_the_reference_partition_is_meshed_where_no_shape_round_reaches_its_shape(mode, k, seed):
     """Random K from 8 up (164 draws): the rocker arm points at K = 9 and
     19 came out of genus 0 with a hole, or genus 1 with one, after every
     shape round (up to 1.7 K patches).  The reference's own partition (4 K
     patches), whose dual has the reference's shape, is meshed then.  At K =
     8 the reference itself had lost the handle, at 32 patches and at 64: it
-    has at least 128 (:data:`~topoest_cl.pipeline.REF_MIN_PATCHES`) now."""
+    has at least 128 (:data:`~topoest_cl.pipeline.REF_MIN_PATCHES`) now.
+    The rocker arm mesh at K = 8 (1,856 more draws) kept genus 0: an input
+    mesh's reference has no partition, and its patches are doubled instead."""
     import topoest_cl.pipeline as P
 
-    r = estimate(io.read_mesh(data_file("rocker-arm.obj"))[0], k, seed=seed)
+    v, f = io.read_mesh(data_file("rocker-arm.obj"))
+    r = estimate(v if mode == "points" else (v, f), k, seed=seed)
     assert_cts(r, genus=1, loops=0)
     assert r.stats["reference_genus"] == 1
     assert r.stats["shape_rounds"] > P.SHAPE_ROUNDS and r.stats["patches"] >= P.REF_MIN_PATCHES

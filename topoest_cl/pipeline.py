@@ -672,7 +672,9 @@ def _shape_rounds(prep: _Prepared, k: int, rounds: tuple, ref: tuple[int, bool] 
     such rounds more for nothing, 1 s).  ``ref_part``: the reference's own
     partition, meshed where no round has the reference's shape (the rocker
     arm points at K = 9-19, 3 seeds of 164 draws: genus 1 with a hole, or
-    genus 0, after the rounds at up to 1.7 ``k`` patches)."""
+    genus 0, after the rounds at up to 1.7 ``k`` patches); for an input
+    mesh, which has none, its patches doubled to 4 ``k`` and to
+    :data:`REF_MIN_PATCHES`."""
     from .metrics import point_to_mesh
     from .partition import refine
 
@@ -710,6 +712,18 @@ def _shape_rounds(prep: _Prepared, k: int, rounds: tuple, ref: tuple[int, bool] 
                 return cur, n_round
         elif not wrong:
             break  # a round for such patches alone that left no fewer: the next would not either
+    if best is None and wrong and ref_part is None and prep.surface.is_mesh:
+        # an input mesh's reference is its own genus, without a partition:
+        # the patches doubled up to 4 K, and to REF_MIN_PATCHES (the rocker
+        # arm mesh at K = 8, seed 56347: genus 0 after every shape round)
+        ref_part = rounds[2]
+        while ref_part.k < max(4 * rounds[2].k, REF_MIN_PATCHES) and 2 * ref_part.k * MIN_POINTS_PER_PATCH <= sp.shape[0]:
+            finer = refine(sp, ref_part, np.arange(ref_part.k), seed=seed, device=device, max_iter=REF_LLOYD)
+            if finer is ref_part:
+                break
+            ref_part = finer
+        if ref_part is rounds[2]:
+            ref_part = None
     if best is None and wrong and ref_part is not None:
         # the reference's partition, whose dual has the reference's shape
         # (its pieces too small to stand alone judged at its own K, as the
