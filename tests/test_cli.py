@@ -146,14 +146,18 @@ def test_debug_shows_the_traceback_and_bad_device_is_named(tmp_path):
 def test_bench_scripts_run_on_tiny_inputs(tmp_path):
     bench = Path(__file__).resolve().parents[1] / "bench"
     out = tmp_path
-    for script in ("bench_assign.py", "bench_partition.py", "bench_topology.py", "bench_adapt.py", "bench_multires.py", "bench_shape.py", "table2.py", "scaling.py", "peers.py"):
-        extra = ["--out", str(out)] if script in ("table2.py", "scaling.py", "peers.py") else []
+    for script in ("bench_assign.py", "bench_partition.py", "bench_topology.py", "bench_adapt.py", "bench_multires.py", "bench_shape.py", "table2.py", "scaling.py", "peers.py",
+                   "random_topology.py"):
+        extra = ["--out", str(out)] if script in ("table2.py", "scaling.py", "peers.py", "random_topology.py") else []
         r = subprocess.run([sys.executable, str(bench / script), "--quick", *extra], capture_output=True, text=True, timeout=600, cwd=bench)
         assert r.returncode == 0, (script, r.stderr[-2000:])
         assert "|" in r.stdout
-    for name in ("table2", "scaling", "peers"):
+    for name in ("table2", "scaling", "peers", "random_topology"):
         assert (out / f"{name}.md").read_text().count("\n|") >= 3, name
         assert json.loads((out / f"{name}.json").read_text())
+    # three draws, each checked against the fandisk's topology, none failed
+    draws = json.loads((out / "random_topology.json").read_text())
+    assert len(draws) == 3 and all(d["input"] == "fandisk.obj" and d["problems"] == [] for d in draws)
     assert (out / "scaling.png").stat().st_size > 5000 and (out / "peers.png").stat().st_size > 5000
     peers = json.loads((out / "peers.json").read_text())
     ours = [r for r in peers if r["method"] == "topoest_cl"]
