@@ -151,6 +151,37 @@ def test_border_share_counts_patches_with_a_border_point():
     assert calls == [7] and border_shares([], labels, test).size == 0
 
 
+def test_fits_at_samples_reuse_the_neighbour_graph():
+    """The fits at samples (:meth:`PointSurface.fit_rows`, the adaptation's
+    projections) take each sample's neighbours from the graph's search: the
+    same rows as a fit at the sample's place, with no KD-tree search."""
+    p = shapes.torus(6000, seed=3)
+    s = PointSurface(p, point_normals(p))
+    idx = np.random.default_rng(1).integers(0, len(p), 500)
+    ref = np.concatenate(s._fit(p[idx], None, None, 16), axis=1)
+
+    class Counting:
+        def __init__(self, tree):
+            self.tree, self.calls = tree, 0
+
+        def query(self, *a, **kw):
+            self.calls += 1
+            return self.tree.query(*a, **kw)
+
+        def __getattr__(self, name):
+            return getattr(self.tree, name)
+
+    s.tree = Counting(s.tree)
+    np.testing.assert_array_equal(s.fit_rows(idx), ref)
+    assert s.tree.calls == 0
+    # the NumPy reference still searches
+    s2 = PointSurface(p, point_normals(p))
+    s2.fit_kernel = False
+    s2.tree = Counting(s2.tree)
+    s2.fit_rows(idx[:50])
+    assert s2.tree.calls == 1
+
+
 def test_smooth_fits_keep_their_quadric():
     """The plane fallback (a quadric leaving its own disc by more than its
     radius; see test_thin_plate_rim_makes_no_spikes) leaves a sphere's fits,

@@ -457,6 +457,9 @@ class PointSurface(Surface):
         n = self.points.shape[0]
         kk = min(k + 1, n)
         dist, nb = self.tree.query(self.points, kk, workers=-1)
+        # each sample with its nearest (itself first): the neighbours of the
+        # fits at samples (:meth:`fit_rows`), which the KD-tree would find again
+        self._knn = nb.astype(np.int32)
         dist, nb = dist[:, 1:], nb[:, 1:]
         # local sample spacing (n,): the rows come sorted, so the median is the middle
         m = dist.shape[1]
@@ -718,7 +721,13 @@ class PointSurface(Surface):
             self._fits = np.zeros((self.points.shape[0], 19))
             self._fitted = np.zeros(self.points.shape[0], bool)
         missing = unique1d(idx[~self._fitted[idx]])
-        if missing.size:
+        if missing.size and self.fit_kernel:
+            # (bunny points, K = 800: the 5,365 fits of an adaptation, in its 34
+            # calls, 27-35 -> 13-18 ms here)
+            nb = self._knn[missing, : min(16, self._knn.shape[1])]
+            self._fits[missing] = fit_quadrics(self.points, self.normals, self.points[missing], nb, np.ones(nb.shape, bool), 16, self.tangent_cut,
+                                               self.device, self._resident)
+        elif missing.size:
             self._fits[missing] = np.concatenate(self._fit(self.points[missing], None, None, 16), axis=1)
             self._fitted[missing] = True
         return self._fits[idx]
