@@ -853,8 +853,10 @@ def test_no_face_points_against_the_surface(name, k, seed, mode):
     # read the far side (measured: up to 7 of 1,200 on the rocker arm at K = 200;
     # on the bunny at K = 100 and 200, faces wider than its ears are thick, up
     # to 1.9 %, seeds 0-4; on the rocker arm at K = 50, 330-560 faces each
-    # about as wide as its rims and bosses, 1.5-3.8 %)
-    bound = 0.045 if k <= 50 else 0.025 if k <= 200 and name == "stanford-bunny.obj" else 0.01
+    # about as wide as its rims and bosses, 1.5-3.8 %; 4.8 % at seed 4 since
+    # a hole's lone border points no longer keep it open, and the hole the
+    # first mesh had is refined away there instead of by a shape round)
+    bound = 0.05 if k <= 50 else 0.025 if k <= 200 and name == "stanford-bunny.obj" else 0.01
     assert (d[0] < 0).mean() < bound
 
 

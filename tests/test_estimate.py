@@ -704,20 +704,30 @@ def test_rocker_arm_points_closed_at_ten_points_per_patch(k, seed):
     assert r.stats["isolated_patches"] == 0
 
 
-@pytest.mark.parametrize("mode, k, seed", [
-    ("points", 50, 4), ("points", 50, 5), ("points", 60, 0), ("points", 60, 6), ("points", 70, 3),
-    ("mesh", 50, 9), ("mesh", 60, 3), ("mesh", 60, 6), ("mesh", 60, 7),
+@pytest.mark.parametrize("mode, k, seed, lone", [
+    ("points", 50, 4, True), ("points", 50, 5, False), ("points", 60, 0, False), ("points", 60, 6, True), ("points", 70, 3, False),
+    ("mesh", 50, 9, False), ("mesh", 60, 3, False), ("mesh", 60, 6, False), ("mesh", 60, 7, False),
 ])
-def test_rocker_arm_keeps_its_handle_at_coarse_resolutions(mode, k, seed):
+def test_rocker_arm_keeps_its_handle_at_coarse_resolutions(mode, k, seed, lone, monkeypatch):
     """At K = 50-70 a patch of the rocker arm is wider than the bridge over its
     hole: at these seeds the dual lost the handle (genus 0) or opened a
     border (the 60/6 cases), although every local check passed.  The mesh
     is now held to the shape of a reference (the input mesh's own; for
     points the dual of the partition with every patch split twice), and
-    the patches farthest from their points are split until it is met."""
+    the patches farthest from their points are split until it is met.
+    (``lone``: the first mesh's hole is refined away now, its patches
+    holding lone border points; with those counting, as when the case was
+    found, the shape rounds meet the reference.)"""
+    import topoest_cl.pipeline as P
+
     v, f = io.read_mesh(data_file("rocker-arm.obj"))
     r = estimate((v, f) if mode == "mesh" else v, k, seed=seed, adapt_iterations=0)
     assert_cts(r, genus=1, loops=0)
+    if lone:
+        assert r.stats["shape_rounds"] == 0 and r.stats["patches_refined"] > 0
+        monkeypatch.setattr(P, "FALSE_OPENING_POINTS", 1)
+        r = estimate((v, f) if mode == "mesh" else v, k, seed=seed, adapt_iterations=0)
+        assert_cts(r, genus=1, loops=0)
     assert r.stats["reference_genus"] == 1
     assert 1 <= r.stats["shape_rounds"] <= 3
     assert r.stats["patches_refined"] > 0 and r.timings["reference"] > 0
@@ -971,15 +981,31 @@ def test_a_fold_round_of_the_reference_shape_beats_the_first_mesh(monkeypatch):
     input mesh has none.)"""
     import topoest_cl.pipeline as P
 
+    v = io.read_mesh(data_file("rocker-arm.obj"))[0]
     orig = P._reference_shape
     monkeypatch.setattr(P, "_reference_shape", lambda *a, keep=None, **kw: orig(*a, **kw))
-    r = estimate(io.read_mesh(data_file("rocker-arm.obj"))[0], 32, seed=15069)
+    # (the first mesh's hole is refined away now, its patches holding lone
+    # border points: with those counting, as when the case was found)
+    assert_cts(estimate(v, 32, seed=15069), genus=1, loops=0)
+    monkeypatch.setattr(P, "FALSE_OPENING_POINTS", 1)
+    r = estimate(v, 32, seed=15069)
     assert_cts(r, genus=1, loops=0)
     assert r.stats["reference_genus"] == 1 and r.stats["fold_rounds"] >= 1 and r.stats["faces_against"] == 0
 
 
-@pytest.mark.parametrize("mode, k, seed", [("points", 19, 5719), ("points", 9, 93270), ("points", 8, 71785), ("mesh", 8, 56347)])
-def test_the_reference_partition_is_meshed_where_no_shape_round_reaches_its_shape(mode, k, seed):
+def test_a_lone_border_point_per_patch_does_not_keep_a_hole_open():
+    """bench/random_topology.py: the rocker arm points at K = 228, seed
+    62526, came out with a hole of 3 patches, 2 of which held one point the
+    border test took for the data's border (of 53 each; the test finds 1.2 %
+    of the rocker arm's points so).  A patch counts as on the border with
+    two such points (:data:`~topoest_cl.pipeline.FALSE_OPENING_POINTS`):
+    the hole is false and its patches are refined."""
+    r = estimate(io.read_mesh(data_file("rocker-arm.obj"))[0], 228, seed=62526)
+    assert_cts(r, genus=1, loops=0)
+
+
+@pytest.mark.parametrize("mode, k, seed, lone", [("points", 19, 5719, True), ("points", 9, 93270, False), ("points", 8, 71785, False), ("mesh", 8, 56347, False)])
+def test_the_reference_partition_is_meshed_where_no_shape_round_reaches_its_shape(mode, k, seed, lone, monkeypatch):
     """Random K from 8 up (164 draws): the rocker arm points at K = 9 and
     19 came out of genus 0 with a hole, or genus 1 with one, after every
     shape round (up to 1.7 K patches).  The reference's own partition (4 K
@@ -987,12 +1013,19 @@ def test_the_reference_partition_is_meshed_where_no_shape_round_reaches_its_shap
     8 the reference itself had lost the handle, at 32 patches and at 64: it
     has at least 128 (:data:`~topoest_cl.pipeline.REF_MIN_PATCHES`) now.
     The rocker arm mesh at K = 8 (1,856 more draws) kept genus 0: an input
-    mesh's reference has no partition, and its patches are doubled instead."""
+    mesh's reference has no partition, and its patches are doubled instead.
+    (``lone``: one shape round does it now, lone border points no longer
+    keeping a hole open; with them counting, as when the case was found,
+    the reference's partition is meshed.)"""
     import topoest_cl.pipeline as P
 
     v, f = io.read_mesh(data_file("rocker-arm.obj"))
     r = estimate(v if mode == "points" else (v, f), k, seed=seed)
     assert_cts(r, genus=1, loops=0)
+    if lone:
+        monkeypatch.setattr(P, "FALSE_OPENING_POINTS", 1)
+        r = estimate(v if mode == "points" else (v, f), k, seed=seed)
+        assert_cts(r, genus=1, loops=0)
     assert r.stats["reference_genus"] == 1
     assert r.stats["shape_rounds"] > P.SHAPE_ROUNDS and r.stats["patches"] >= P.REF_MIN_PATCHES
 

@@ -149,6 +149,8 @@ def test_border_share_counts_patches_with_a_border_point():
     test = lambda idx: (calls.append(len(idx)), on[idx])[1]  # noqa: E731
     np.testing.assert_array_equal(border_shares([np.array([0, 1, 2, 3]), np.array([1, 3]), np.array([2])], labels, test), [0.5, 0.0, 1.0])
     assert calls == [7] and border_shares([], labels, test).size == 0
+    # with least=2 a patch needs two border points (patch 2 has them, 0 one)
+    np.testing.assert_array_equal(border_shares([np.array([0, 1, 2, 3])], labels, test, least=2), [0.25])
 
 
 def test_fits_at_samples_reuse_the_neighbour_graph():

@@ -941,6 +941,10 @@ def _on_data_border(surface: Surface, labels: np.ndarray, which: np.ndarray) -> 
 #: rocker arm points at K = 231, seed 5895, a sampling gap 10 patches
 #: round, 0.3, whose rows of samples give false border points).
 FALSE_OPENING_SHARE = 0.5
+#: ... and a patch counts as on the data's border with this many border
+#: points (a lone one is the border test's noise: the rocker arm points,
+#: K = 228, seed 62526, a 3-patch hole, 1 border point in each of 2 of 53)
+FALSE_OPENING_POINTS = 2
 
 
 def _false_openings(surface: Surface, labels: np.ndarray, dual) -> np.ndarray:
@@ -951,7 +955,7 @@ def _false_openings(surface: Surface, labels: np.ndarray, dual) -> np.ndarray:
     data, neither filled nor judged an opening, left genus 1 and a loop)."""
     out = np.zeros(int(labels.max()) + 1, bool)
     loops = [np.asarray(lp) for lp in boundary_loops(dual.faces)]
-    for lp, share in zip(loops, border_shares(loops, labels, surface.border)):
+    for lp, share in zip(loops, border_shares(loops, labels, surface.border, FALSE_OPENING_POINTS)):
         if share < FALSE_OPENING_SHARE:
             out[lp] = True
     return out

@@ -529,7 +529,7 @@ STRIP_RIM = 2.5
 STRIP_SHARE = 0.75
 
 
-def border_shares(loops: "list[np.ndarray]", labels: np.ndarray, border) -> np.ndarray:
+def border_shares(loops: "list[np.ndarray]", labels: np.ndarray, border, least: int = 1) -> np.ndarray:
     """Share of each loop's patches with a point on a border of the data
     (``border``: point ids ``(m,)`` -> ``(m,) bool``) ``(len(loops),)``; one
     border test for the points of all of them (a test per loop cost 6 ms
@@ -538,8 +538,8 @@ def border_shares(loops: "list[np.ndarray]", labels: np.ndarray, border) -> np.n
     if not loops:
         return np.zeros(0)
     pts = np.flatnonzero(np.isin(labels, np.concatenate(loops)))
-    hit = labels[pts[border(pts)]]
-    return np.array([np.isin(lp, hit).mean() for lp in loops])
+    cnt = np.bincount(labels[pts[border(pts)]], minlength=int(labels.max()) + 1)
+    return np.array([(cnt[lp] >= least).mean() for lp in loops])
 
 
 def border_share(loop: np.ndarray, labels: np.ndarray, border) -> float:
