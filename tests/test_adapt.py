@@ -1102,7 +1102,9 @@ def test_fold_round_may_close_a_hole_round_many_folds():
     assert not _same_shape(closed, first, None, many_against=False)
     assert not _same_shape((1, 2, 1), first, None, many_against=True)  # more loops: never
     assert not _same_shape((2, 0, 1), first, None, many_against=True)  # another genus: never
-    assert _same_shape((1, 2, 1), first, (1, False)) and not _same_shape(closed, first, (1, True))
+    assert _same_shape((1, 2, 1), first, (1, False, 0)) and not _same_shape(closed, first, (1, True, 0))
+    # never fewer loops than the reference's wide openings
+    assert _same_shape((1, 2, 1), first, (1, False, 2)) and not _same_shape(closed, first, (1, False, 1))
 
 
 def test_fold_rounds_refine_the_patches_round_the_ears(bunny_points, monkeypatch):

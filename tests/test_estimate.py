@@ -165,6 +165,53 @@ def test_disk(k):
     assert_cts(estimate(shapes.disk(), k), genus=0, loops=1)
 
 
+@pytest.mark.parametrize("s, k, seed", [(1, 14, 32284), (3, 15, 32284), (4, 14, 5874), (0, 14, 59906)])
+def test_a_coarse_disk_keeps_its_rim_open(s, k, seed):
+    """Random K and seeds on the tests' shapes: disks at K = 14-15 came out
+    closed over at 10 of 30 seeds, the rim's hole (4 patches across) filled
+    across the disk, where the fill's gap probes lie on the data.  The
+    reference keeps the rim open, a hole at least WIDE_OPENING patches of K
+    across: the mesh does too, with its own patches (holes of the dual as
+    wide are kept open where their patches hold the data's border)."""
+    r = estimate(shapes.disk(8000, seed=s), k, seed=seed)
+    assert_cts(r, genus=0, loops=1)
+    assert r.stats["patches"] == k and r.stats["shape_rounds"] == 0
+
+
+def test_wide_openings_go_by_a_hole_s_area():
+    """A hole's width is the diameter of a disc of its area (a long slit is
+    narrow); an opening of the reference at least WIDE_OPENING patches of K
+    across counts."""
+    from topoest_cl.pipeline import WIDE_OPENING, _wide_openings
+    from topoest_cl.polyhedron import _loop_width
+
+    t = np.linspace(0.0, 2.0 * np.pi, 256, endpoint=False)
+    assert abs(_loop_width(np.c_[np.cos(t), np.sin(t), np.zeros_like(t)] + [5.0, -3.0, 2.0]) - 2.0) < 1e-3
+    assert abs(_loop_width(np.array([[0.0, 0, 0], [10, 0, 0], [10, 0.1, 0], [0, 0.1, 0]])) - 2.0 * np.sqrt(1.0 / np.pi)) < 1e-9
+    # a 20 x 20 grid of unit squares with a 6 x 6 hole: widths 22.6 and 6.8
+    n = 21
+    i, j = np.meshgrid(np.arange(n), np.arange(n), indexing="ij")
+    x = np.stack([i.ravel(), j.ravel(), np.zeros(n * n)], axis=1).astype(np.float64)
+    ci, cj = np.meshgrid(np.arange(n - 1), np.arange(n - 1), indexing="ij")
+    keep = ~((ci >= 7) & (ci < 13) & (cj >= 7) & (cj < 13))
+    v0 = (ci * n + cj)[keep]
+    f = np.concatenate([np.stack([v0, v0 + n, v0 + n + 1], 1), np.stack([v0, v0 + n + 1, v0 + 1], 1)])
+    # a patch is sqrt(364 / k) across
+    assert WIDE_OPENING == 1.5
+    assert _wide_openings(x, f, 100)[0] == 2  # 1.9 across: both wide
+    assert _wide_openings(x, f, 12)[0] == 1  # 5.5 across: the hole (6.8) is under 8.3
+    assert _wide_openings(x, f, 1)[0] == 0  # 19.1 across: the outer border too (22.6 < 28.6)
+    count, wide = _wide_openings(x, f, 100)
+    assert abs(wide - 1.5 * np.sqrt(364 / 100)) < 1e-9
+    # a mesh with fewer loops than the reference's wide openings differs
+    from types import SimpleNamespace
+
+    from topoest_cl.pipeline import _shape_differs
+
+    mesh = lambda loops: SimpleNamespace(stats={"genus": 0, "boundary_loops": loops})  # noqa: E731
+    assert _shape_differs(mesh(1), (0, False, 2)) and not _shape_differs(mesh(2), (0, False, 2)) and not _shape_differs(mesh(0), (0, False, 0))
+
+
 @pytest.fixture(scope="module")
 def plate():
     return shapes.thin_plate(200_000)
@@ -772,7 +819,7 @@ def test_the_reference_doubles_once_past_its_patch_cap(monkeypatch):
         return real(points, p, patches, **kw)
 
     monkeypatch.setattr(part_mod, "refine", counting)
-    assert P._reference_shape(prep, part, 50, device=None, seed=0)[0] == (1, True)
+    assert P._reference_shape(prep, part, 50, device=None, seed=0)[0] == (1, True, 0)
     assert sizes == [50, 100]
     sizes.clear()
     monkeypatch.setattr(P, "REF_MAX_PATCHES", 199)
@@ -791,7 +838,7 @@ def test_shape_rounds_give_up_on_an_unreachable_reference(monkeypatch):
 
     v = io.read_points(data_file("rocker-arm.obj"))
     plain = estimate(v, 50, seed=3, adapt_iterations=0)
-    monkeypatch.setattr(P, "_reference_shape", lambda *a, **kw: ((2, True), 0.0))
+    monkeypatch.setattr(P, "_reference_shape", lambda *a, **kw: ((2, True, 0), 0.0))
     r = estimate(v, 50, seed=3, adapt_iterations=0)
     assert r.stats["shape_rounds"] == P.SHAPE_ROUNDS and r.stats["reference_genus"] == 2
     np.testing.assert_array_equal(r.faces, plain.faces)

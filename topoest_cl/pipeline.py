@@ -344,6 +344,18 @@ def _mesh_refined(prep: _Prepared, part, k: int, **kw) -> TopologyResult:
     refined += doubled
     kept: dict = {}
     ref, t_ref = _reference_shape(prep, part, k, keep=kept, **kw0)
+    if ref is not None and kept.get("wide") and int(res.stats["boundary_loops"]) < ref[2] and int(res.stats["genus"]) == ref[0]:
+        # an opening of the reference a patch or more across that this mesh
+        # closed: the same patches, with holes of the dual as wide kept open
+        # where they run along the data's border (a disk at K = 14-15: 10 of
+        # 30 seeds had the rim hole filled across the disk; the gap probes
+        # of so coarse a fill lie on the data)
+        try:
+            alt = _mesh(prep, part, k, refine_openings=False, wide=kept["wide"], **kw0)
+        except RuntimeError:
+            alt = None
+        if alt is not None and not _shape_differs(alt[0], ref) and alt[1].size <= coarse.size:
+            res, coarse, labels = alt
     (res, coarse, part, labels, refined), n_shape = _shape_rounds(prep, k, (res, coarse, part, labels, refined), ref, ref_part=kept.get("partition"), **kw0)
     (res, coarse, part, labels, refined), n_handle = _handle_rounds(prep, k, (res, coarse, part, labels, refined), ref, **kw0)
     (res, coarse, part, labels, refined), n_cover = _cover_rounds(prep, k, (res, coarse, part, labels, refined), ref, **kw0)
@@ -474,7 +486,7 @@ def _side_repair_near(res: TopologyResult, against: np.ndarray, surface: Surface
     return bool((near & (moved_x != res.initial_vertices).any(axis=1)).any())
 
 
-def _same_shape(shape: tuple[int, int, int], shape0: tuple[int, int, int], ref: tuple[int, bool] | None, many_against: bool = False) -> bool:
+def _same_shape(shape: tuple[int, int, int], shape0: tuple[int, int, int], ref: tuple[int, bool, int] | None, many_against: bool = False) -> bool:
     """Whether a fold round's ``shape`` (genus, loops, components) may stand
     for the first round's ``shape0``: the same, or, with the same genus and
     components, other loops where the reference (:func:`_reference_shape`)
@@ -490,7 +502,7 @@ def _same_shape(shape: tuple[int, int, int], shape0: tuple[int, int, int], ref: 
     if (shape[0], shape[2]) != (shape0[0], shape0[2]):
         return False
     if ref is not None:
-        return not ref[1]
+        return not ref[1] and shape[1] >= ref[2]
     return many_against and shape[1] < shape0[1]
 
 
@@ -606,9 +618,9 @@ REF_MAX_PATCHES = 20_000
 REF_MIN_PATCHES = 128
 
 
-def _reference_shape(prep: _Prepared, part, k: int, *, device, seed: int, keep: dict | None = None) -> tuple[tuple[int, bool] | None, float]:
-    """The genus and closedness the mesh at ``k`` is to have, and the seconds
-    it took: an input mesh's own (where it has a genus); for a point cloud
+def _reference_shape(prep: _Prepared, part, k: int, *, device, seed: int, keep: dict | None = None) -> tuple[tuple[int, bool, int] | None, float]:
+    """The genus, closedness and wide openings (:func:`_wide_openings`) the
+    mesh at ``k`` is to have, and the seconds it took: an input mesh's own (where it has a genus); for a point cloud
     the dual's of ``part`` with every patch split in two, twice (a patch half
     as wide keeps handles and thin parts that large ones lose: the rocker arm
     points, genus 1 so at K = 50-70 and every one of 10 seeds, where K
@@ -616,7 +628,8 @@ def _reference_shape(prep: _Prepared, part, k: int, *, device, seed: int, keep: 
     :data:`REF_POINTS_PER_PATCH` points or be over :data:`REF_MAX_PATCHES`,
     more often where 4 ``k`` is under :data:`REF_MIN_PATCHES`; None where
     2 ``k`` would have too few points.  ``keep``: gets the
-    point cloud's finer partition as ``keep["partition"]``."""
+    point cloud's finer partition as ``keep["partition"]``, and the width
+    from which an opening is wide as ``keep["wide"]`` where it has one."""
     from .partition import refine
 
     t0 = time.perf_counter()
@@ -625,7 +638,10 @@ def _reference_shape(prep: _Prepared, part, k: int, *, device, seed: int, keep: 
         shape = surface.shape
         if shape is None or shape[0] < 0:
             return None, time.perf_counter() - t0
-        return (shape[0], shape[1] == 0), time.perf_counter() - t0
+        wide, rim = _wide_openings(surface.points, surface.faces, k, (surface.edges, surface._edge_faces)) if shape[1] else (0, None)
+        if keep is not None and wide:
+            keep["wide"] = rim
+        return (shape[0], shape[1] == 0, wide), time.perf_counter() - t0
     n = surface.points.shape[0]
     most = max(REF_DOUBLINGS, int(np.ceil(np.log2(REF_MIN_PATCHES / part.k))))
     doublings = next((d for d in range(most, 0, -1)
@@ -637,24 +653,63 @@ def _reference_shape(prep: _Prepared, part, k: int, *, device, seed: int, keep: 
         fine = refine(surface.points, fine, np.arange(fine.k), seed=seed, device=device, max_iter=REF_LLOYD)
     # (edge flips leave the shape as it is: 10^6 points, K = 10,000, 1.2 s
     # of the reference's 14 at 40,000 patches)
-    dual = _dual_stage(prep, fine, fine.k, {}, flip_valence=False)[-1]
+    stage = _dual_stage(prep, fine, fine.k, {}, flip_valence=False)
+    cents, dual = stage[3], stage[-1]
     if keep is not None:
         keep["partition"] = fine
     shape = surface_shape(dual.faces) if len(dual.faces) else None
     if shape is None or shape[0] < 0:
         return None, time.perf_counter() - t0
-    return (shape[0], shape[1] == 0), time.perf_counter() - t0
+    wide, rim = _wide_openings(cents, dual.faces, k) if shape[1] else (0, None)
+    if keep is not None and wide:
+        keep["wide"] = rim
+    return (shape[0], shape[1] == 0, wide), time.perf_counter() - t0
 
 
-def _shape_differs(res: TopologyResult, ref: tuple[int, bool]) -> bool:
-    """Whether ``res`` has another genus than ``ref`` (genus, closed), or a
-    border where ``ref`` is closed (a coarse mesh may close small openings
-    that a finer one keeps, never open a closed surface)."""
-    genus, closed = ref
-    return int(res.stats["genus"]) != genus or (closed and int(res.stats["boundary_loops"]) > 0)
+#: An opening of the reference at least this many patches of the mesh at K
+#: across (the diameter of a disc of its area; a patch: the square root of
+#: the surface's area over K) is kept by that mesh too: only smaller ones
+#: may be closed (a disk at K = 14-15 came out closed over at 10 of 30
+#: seeds, its rim hole, 4 patches across, filled across the disk; the
+#: bunny points' base holes are 0.9-1.1 patches across at K = 100, 1.1-1.3
+#: at 200 and 1.6-1.9 at 400, seeds 0-2: the meshes at K = 100-200 close
+#: them, at 400 keep both; the bunny mesh's 5 are 0.3-0.8 at K = 100 and
+#: 0.9-2.2 at 800, where the mesh keeps the 4 that are over 1.5).
+WIDE_OPENING = 1.5
 
 
-def _shape_rounds(prep: _Prepared, k: int, rounds: tuple, ref: tuple[int, bool] | None, *, device, seed: int, fill: bool = True,
+def _wide_openings(verts: np.ndarray, faces: np.ndarray, k: int, edges: tuple | None = None) -> tuple[int, float | None]:
+    """The number of border loops of the mesh ``verts (V, 3)``, ``faces (F,
+    3)`` at least :data:`WIDE_OPENING` patches of ``k`` across (a loop's
+    area: that of its vector area; ``edges``: the mesh's
+    :func:`topology.edges_of` edges and face counts, if known), and that
+    width (None: no border)."""
+    from .polyhedron import _loop_width, border_edge_loops
+
+    f = np.asarray(faces, np.int64)
+    e, c = edges if edges is not None else edges_of(f)[:2]
+    b = e[c == 1]
+    if b.size == 0:
+        return 0, None
+    t = verts[f]
+    area = 0.5 * float(np.linalg.norm(np.cross(t[:, 1] - t[:, 0], t[:, 2] - t[:, 0]), axis=1).sum())
+    wide = float(WIDE_OPENING * np.sqrt(area / k))
+    count = sum(_loop_width(verts[loop]) >= wide for loop in border_edge_loops(b))
+    return int(count), wide
+
+
+def _shape_differs(res: TopologyResult, ref: tuple[int, bool, int]) -> bool:
+    """Whether ``res`` has another genus than ``ref`` (genus, closed, wide
+    openings), a border where ``ref`` is closed, or fewer loops than its
+    wide openings (a coarse mesh may close small openings that a finer one
+    keeps, never open a closed surface nor close an opening a patch
+    across: :data:`WIDE_OPENING`)."""
+    genus, closed, wide = ref
+    loops = int(res.stats["boundary_loops"])
+    return int(res.stats["genus"]) != genus or (closed and loops > 0) or loops < wide
+
+
+def _shape_rounds(prep: _Prepared, k: int, rounds: tuple, ref: tuple[int, bool, int] | None, *, device, seed: int, fill: bool = True,
                   ref_part=None) -> tuple[tuple, int]:
     """``rounds`` (:func:`_topology_rounds`' result) as it is where its mesh
     has the shape ``ref`` (:func:`_reference_shape`; None: any) and under
@@ -739,7 +794,7 @@ def _shape_rounds(prep: _Prepared, k: int, rounds: tuple, ref: tuple[int, bool] 
     return (rounds if best is None else best), n_round
 
 
-def _handle_rounds(prep: _Prepared, k: int, rounds: tuple, ref: tuple[int, bool] | None, *, device, seed: int) -> tuple[tuple, int]:
+def _handle_rounds(prep: _Prepared, k: int, rounds: tuple, ref: tuple[int, bool, int] | None, *, device, seed: int) -> tuple[tuple, int]:
     """``rounds`` (:func:`_topology_rounds`' result) with the handles that
     lie within :data:`HANDLE_RINGS` rings of a patch centre
     (:func:`topology.local_handles`: the sampling's, not the surface's)
@@ -865,7 +920,7 @@ def _dropped_regions(prep: _Prepared, res: TopologyResult, k: int, labels: np.nd
     return out
 
 
-def _cover_rounds(prep: _Prepared, k: int, rounds: tuple, ref: tuple[int, bool] | None, *, device, seed: int) -> tuple[tuple, int]:
+def _cover_rounds(prep: _Prepared, k: int, rounds: tuple, ref: tuple[int, bool, int] | None, *, device, seed: int) -> tuple[tuple, int]:
     """``rounds`` (:func:`_topology_rounds`' result) with the regions its
     mesh dropped (:func:`_dropped_regions`) meshed where it can be: their
     partition patches and their neighbours (the necks that join a flap to
@@ -1012,11 +1067,11 @@ def _coarse_patches(part_labels: np.ndarray, sub_labels: np.ndarray, kept: np.nd
     return np.flatnonzero(nb)
 
 
-def _dual_stage(prep: _Prepared, part, k: int, timings: dict[str, float], flip_valence: bool = True) -> tuple:
+def _dual_stage(prep: _Prepared, part, k: int, timings: dict[str, float], flip_valence: bool = True, wide: float | None = None) -> tuple:
     """Subclusters, PAT and dual of a partition (stage times into
     ``timings``): the surface points' patches ``(n,)``, the subclustering's
     counts, the patch count, centroids ``(K', 3)``, adjacent pairs and their
-    support, and the dual (``flip_valence``: see :func:`build_dual`)."""
+    support, and the dual (``flip_valence``, ``wide``: see :func:`build_dual`)."""
     surface = prep.surface
     sp = surface.points
     t0 = time.perf_counter()
@@ -1035,7 +1090,7 @@ def _dual_stage(prep: _Prepared, part, k: int, timings: dict[str, float], flip_v
     # A point cloud's border test is not as sure (the rocker arm's rows of
     # samples give false border points): its holes are judged by their fill
     dual = build_dual(cents, pnormals, pairs, sp, labels, tree=getattr(surface, "tree", None), border=surface.border if surface.is_mesh else None, strip_border=None if surface.is_mesh else surface.border,
-                      flip_valence=flip_valence)
+                      flip_valence=flip_valence, wide=wide)
     timings["polyhedron"] = time.perf_counter() - t0
     return labels, sub, kk, cents, pairs, support, dual
 
@@ -1048,6 +1103,7 @@ def _mesh(
     device,
     seed: int,
     refine_openings: bool = True,
+    wide: float | None = None,
 ) -> tuple[TopologyResult, np.ndarray, np.ndarray]:
     """Stages after the partition: subclusters, PAT, dual, fan mesh (adaptation
     is :func:`_mesh_refined`'s, once on the final mesh); also the partition
@@ -1056,7 +1112,7 @@ def _mesh(
     timings = dict(prep.timings)
     surface = prep.surface
     timings["partition"] = part.timings["total"]
-    labels, sub, kk, cents, pairs, support, dual = _dual_stage(prep, part, k, timings)
+    labels, sub, kk, cents, pairs, support, dual = _dual_stage(prep, part, k, timings, wide=wide)
 
     t0 = time.perf_counter()
     df = dual.faces

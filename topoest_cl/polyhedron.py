@@ -166,8 +166,14 @@ def _border_neighbours(b: np.ndarray) -> dict[int, list[int]]:
 
 
 def boundary_loops(faces: np.ndarray) -> list[list[int]]:
+    """The border loops of ``faces (F, 3)``, each its vertices in order."""
     e, c, _ = edges_of(faces)
-    b = e[c == 1]
+    return border_edge_loops(e[c == 1])
+
+
+def border_edge_loops(b: np.ndarray) -> list[list[int]]:
+    """The loops of border edges ``b (B, 2)``, each its vertices in order
+    (a vertex on more than two of them ends its loop, which is left out)."""
     nxt = _border_neighbours(b)
     seen: set[tuple[int, int]] = set()
     loops = []
@@ -542,9 +548,23 @@ def border_shares(loops: "list[np.ndarray]", labels: np.ndarray, border, least: 
     return np.array([(cnt[lp] >= least).mean() for lp in loops])
 
 
-def border_share(loop: np.ndarray, labels: np.ndarray, border) -> float:
+def border_share(loop: np.ndarray, labels: np.ndarray, border, least: int = 1) -> float:
     """:func:`border_shares` of one loop."""
-    return float(border_shares([loop], labels, border)[0])
+    return float(border_shares([loop], labels, border, least)[0])
+
+
+def _loop_width(p: np.ndarray) -> float:
+    """The diameter of a disc of the area of the closed polygon ``p (m, 3)``
+    (its vector area: a slit is narrow however long)."""
+    q = p - p.mean(axis=0)
+    return 2.0 * float(np.sqrt(0.5 * np.linalg.norm(np.cross(q, np.roll(q, -1, axis=0)).sum(axis=0)) / np.pi))
+
+
+#: A hole of the dual at least ``wide`` across (:func:`build_dual`) is an
+#: opening where this share of its patches hold WIDE_BORDER_POINTS border
+#: points of the data or more each.
+WIDE_BORDER_SHARE = 0.5
+WIDE_BORDER_POINTS = 2
 
 
 def _twisted_faces(faces: np.ndarray, votes: np.ndarray) -> np.ndarray:
@@ -1015,6 +1035,7 @@ def build_dual(
     border=None,
     strip_border=None,
     flip_valence: bool = True,
+    wide: float | None = None,
 ) -> Dual:
     """The dual complex of ``K`` patches: centroids ``(K, 3)``, patch normals
     ``(K, 3)``, PAT pairs ``(P, 2)``, the input ``points (n, 3)`` and their
@@ -1024,7 +1045,11 @@ def build_dual(
     data (:meth:`Surface.border`): a hole along the data's border is an
     opening (:data:`BORDER_SHARE`), never filled; ``strip_border`` (the same
     for a point cloud, whose border test is rougher): only a hole that is
-    the whole rim of a strip of data is kept open by it (:data:`STRIP_RIM`)."""
+    the whole rim of a strip of data is kept open by it (:data:`STRIP_RIM`);
+    ``wide``: a hole whose loop through the centroids is at least this wide
+    (:func:`_loop_width`) is kept open where its patches hold the data's border
+    (:data:`WIDE_BORDER_SHARE`; the mesh at a K too coarse for the gap probes
+    to see a wide opening of its finer reference)."""
     from scipy.spatial import cKDTree
 
     if tree is None or tree.n != len(points):
@@ -1143,6 +1168,12 @@ def build_dual(
                 kept_open.add(tuple(sorted(loop)))
                 openings.add(tuple(sorted(loop)))
                 continue
+            rim = border if border is not None else strip_border
+            if wide is not None and rim is not None and _loop_width(centroids[lp]) >= wide:
+                if border_share(lp, labels, rim, WIDE_BORDER_POINTS) >= WIDE_BORDER_SHARE:
+                    kept_open.add(tuple(sorted(loop)))
+                    openings.add(tuple(sorted(loop)))
+                    continue
             if len(loop) == 3 and tuple(sorted(loop)) in face_keys:
                 # the rim of a lone triangle (a piece of the data three
                 # patches large): its fill would be the same face again
