@@ -158,6 +158,12 @@ def test_bench_scripts_run_on_tiny_inputs(tmp_path):
     # three draws, each checked against the fandisk's topology, none failed
     draws = json.loads((out / "random_topology.json").read_text())
     assert len(draws) == 3 and all(d["input"] == "fandisk.obj" and d["problems"] == [] for d in draws)
+    # and on the tests' shapes: three disks, each of genus 0 with one loop
+    r = subprocess.run([sys.executable, str(bench / "random_topology.py"), "--quick", "--shapes", "--out", str(out)], capture_output=True, text=True, timeout=600, cwd=bench)
+    assert r.returncode == 0, r.stderr[-2000:]
+    draws = json.loads((out / "random_topology_shapes.json").read_text())
+    assert len(draws) == 3 and all(d["input"] == "disk" and d["problems"] == [] and d["k"] >= 6 for d in draws)
+    assert "| disk | samples 0-4 | 3 |" in (out / "random_topology_shapes.md").read_text()
     assert (out / "scaling.png").stat().st_size > 5000 and (out / "peers.png").stat().st_size > 5000
     peers = json.loads((out / "peers.json").read_text())
     ours = [r for r in peers if r["method"] == "topoest_cl"]

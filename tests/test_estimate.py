@@ -963,11 +963,12 @@ def test_no_round_is_run_again_where_nothing_changes(monkeypatch):
 
     calls = []
     real = P._mesh
-    monkeypatch.setattr(P, "_mesh", lambda *a, **kw: calls.append(a[1].k) or real(*a, **kw))
+    monkeypatch.setattr(P, "_mesh", lambda *a, **kw: calls.append((a[1].k, kw.get("flaps", False))) or real(*a, **kw))
     monkeypatch.setattr(sys.modules["topoest_cl.partition"], "reseed", lambda points, part, patches, **kw: part)
     pts = io.read_points(data_file("bun000.ply"))
     r = estimate(pts, 2521, seed=77671)
-    assert calls == [2521] and r.stats["fold_rounds"] == 0 and r.stats["faces_against"] > 0
+    # (and once with flaps kept: a region is left off the mesh here)
+    assert calls == [(2521, False), (2521, True)] and r.stats["fold_rounds"] == 0 and r.stats["faces_against"] > 0
     t = assert_cts(r, genus=0, components=None)
     assert t.boundary_loops >= 1
 
@@ -995,8 +996,8 @@ def test_unique_rows_is_a_lexicographic_unique(kind):
     assert np.array_equal(rows[inverse], p)
 
 
-@pytest.mark.parametrize("k", [400, 1500])
-def test_a_flap_joined_by_necks_narrower_than_a_patch_is_meshed(k):
+@pytest.mark.parametrize("k, seed", [(400, 0), (1500, 0), (400, 3)])
+def test_a_flap_joined_by_necks_narrower_than_a_patch_is_meshed(k, seed):
     """bun000 holds a flap at the view's silhouette (x = -0.093, y 0.12 to
     0.15: a sheet about 4 samples wide, joined to the rest only at its two
     ends, by necks narrower than a patch, a gap of about 1 cm between).  The
@@ -1004,17 +1005,47 @@ def test_a_flap_joined_by_necks_narrower_than_a_patch_is_meshed(k):
     dropped: the flap's points up to 7.1 % (K = 400) and 6.9 % (K = 1,500) of
     the diagonal from the mesh.  Now the piece is bridged to the rest at its
     necks and the patches round what is still dropped are refined: measured
-    0.8 % and 2.4 %."""
+    0.8 % and 2.4 %.  At K = 400, seed 3 (3 of 30 runs at K = 100-1,500,
+    seeds 0-5, left a region) the piece was cut off again after its bridge
+    and dropped, 76 points 5.2 % of the diagonal off (median; 7.2 % the
+    most): a piece on the data's border that nothing joins to the rest now
+    stands as a piece of its own (``stats["flaps"]``; 0.14 %, 1.9 %)."""
     from topoest_cl.metrics import point_to_mesh
 
     p = io.read_points(data_file("bun000.ply"))
     flap = (np.abs(p[:, 0] + 0.0925) < 0.006) & (p[:, 1] > 0.12) & (p[:, 1] < 0.15) & (np.abs(p[:, 2] - 0.022) < 0.01)
     assert 150 < flap.sum() < 250
-    r = estimate(p, k)
+    r = estimate(p, k, seed=seed)
     t = assert_cts(r, genus=0, components=None)
     assert t.euler == 2 * t.components - t.boundary_loops
     d = np.abs(point_to_mesh(p[flap], r.vertices, r.faces)) / np.linalg.norm(np.ptp(p, axis=0))
     assert d.max() < 0.03
+    if seed == 3:
+        assert r.stats["flaps"] >= 1
+
+
+def test_open_flaps_are_pieces_on_the_data_border():
+    """:func:`polyhedron._open_flaps` keeps a piece cut off from the dual
+    where it has FLAP_MIN_FACES faces or more and half its patches hold two
+    border points of the data or more; elsewhere (closed data: a piece a
+    repair cut off) it goes."""
+    from topoest_cl.polyhedron import FLAP_MIN_FACES, _open_flaps
+
+    # a fan of 4 faces round patch 0 (patches 0-5), and a lone face (6, 7, 8)
+    faces = np.array([[0, 1, 2], [0, 2, 3], [0, 3, 4], [0, 4, 5], [6, 7, 8]])
+    drop = np.ones(len(faces), bool)
+    labels = np.repeat(np.arange(9), 3)  # three points a patch
+    on = np.zeros(27, bool)
+    on[[3, 4, 6, 7, 9, 10, 12, 13, 18, 19, 21, 22]] = True  # two in patches 1-4, 6, 7
+    got = _open_flaps(faces, drop, labels, lambda idx: on[idx], 9)
+    assert FLAP_MIN_FACES == 4 and got.tolist() == [True] * 4 + [False]
+    assert not _open_flaps(faces, drop, labels, lambda idx: np.zeros(len(idx), bool), 9).any()
+    # one border point a patch is not enough
+    one = on.copy()
+    one[[4, 7, 10, 13]] = False
+    assert not _open_flaps(faces, drop, labels, lambda idx: one[idx], 9)[:4].any()
+    # only dropped faces are judged
+    assert not _open_flaps(faces, np.zeros(len(faces), bool), labels, lambda idx: on[idx], 9).any()
 
 
 def test_a_fold_round_of_the_reference_shape_beats_the_first_mesh(monkeypatch):

@@ -953,6 +953,18 @@ def _cover_rounds(prep: _Prepared, k: int, rounds: tuple, ref: tuple[int, bool, 
         lost = _dropped_regions(prep, res2, part2.k, labels2)
         if lost.sum() < best_lost:
             best, best_lost = cur, int(lost.sum())
+    if best_lost:
+        # what the rounds could not join stands as a piece of its own where
+        # it is a flap of open data (bun000, K = 400, seed 3: 12 patches that
+        # no round gave a junction, 76 points 5.2 % of the diagonal off, median)
+        res0, _, part0, _, refined0 = best
+        try:
+            alt = _mesh(prep, part0, k, refine_openings=False, flaps=True, device=device, seed=seed)
+        except RuntimeError:
+            alt = None
+        if alt is not None and int(alt[0].stats["flaps"]) and int(alt[0].stats["genus"]) == int(res0.stats["genus"]) and (ref is None or not _shape_differs(alt[0], ref)):
+            if int(_dropped_regions(prep, alt[0], part0.k, alt[2]).sum()) < best_lost:
+                best = (alt[0], alt[1], part0, alt[2], refined0)
     return best, n_round
 
 
@@ -1067,11 +1079,12 @@ def _coarse_patches(part_labels: np.ndarray, sub_labels: np.ndarray, kept: np.nd
     return np.flatnonzero(nb)
 
 
-def _dual_stage(prep: _Prepared, part, k: int, timings: dict[str, float], flip_valence: bool = True, wide: float | None = None) -> tuple:
+def _dual_stage(prep: _Prepared, part, k: int, timings: dict[str, float], flip_valence: bool = True, wide: float | None = None,
+                flaps: bool = False) -> tuple:
     """Subclusters, PAT and dual of a partition (stage times into
     ``timings``): the surface points' patches ``(n,)``, the subclustering's
     counts, the patch count, centroids ``(K', 3)``, adjacent pairs and their
-    support, and the dual (``flip_valence``, ``wide``: see :func:`build_dual`)."""
+    support, and the dual (``flip_valence``, ``wide``, ``flaps``: see :func:`build_dual`)."""
     surface = prep.surface
     sp = surface.points
     t0 = time.perf_counter()
@@ -1090,7 +1103,7 @@ def _dual_stage(prep: _Prepared, part, k: int, timings: dict[str, float], flip_v
     # A point cloud's border test is not as sure (the rocker arm's rows of
     # samples give false border points): its holes are judged by their fill
     dual = build_dual(cents, pnormals, pairs, sp, labels, tree=getattr(surface, "tree", None), border=surface.border if surface.is_mesh else None, strip_border=None if surface.is_mesh else surface.border,
-                      flip_valence=flip_valence, wide=wide)
+                      flip_valence=flip_valence, wide=wide, flaps=flaps)
     timings["polyhedron"] = time.perf_counter() - t0
     return labels, sub, kk, cents, pairs, support, dual
 
@@ -1104,6 +1117,7 @@ def _mesh(
     seed: int,
     refine_openings: bool = True,
     wide: float | None = None,
+    flaps: bool = False,
 ) -> tuple[TopologyResult, np.ndarray, np.ndarray]:
     """Stages after the partition: subclusters, PAT, dual, fan mesh (adaptation
     is :func:`_mesh_refined`'s, once on the final mesh); also the partition
@@ -1112,7 +1126,7 @@ def _mesh(
     timings = dict(prep.timings)
     surface = prep.surface
     timings["partition"] = part.timings["total"]
-    labels, sub, kk, cents, pairs, support, dual = _dual_stage(prep, part, k, timings, wide=wide)
+    labels, sub, kk, cents, pairs, support, dual = _dual_stage(prep, part, k, timings, wide=wide, flaps=flaps)
 
     t0 = time.perf_counter()
     df = dual.faces
@@ -1204,6 +1218,7 @@ def _mesh(
         "hinges_cut": int(dual.stats.get("hinges", 0)),
         "rejoin_faces": int(dual.stats.get("rejoined", 0)),
         "bridges": int(dual.stats.get("bridged", 0)),
+        "flaps": int(dual.stats.get("flaps", 0)),
         "valence_flips": int(dual.stats.get("valence_flips", 0)),
         "border_band_vertices": int((band >= 0).sum()),
         "adapt_reverted_nodes": 0,

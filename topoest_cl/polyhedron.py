@@ -705,6 +705,47 @@ def _hinge_faces(faces: np.ndarray, votes: np.ndarray, centroids: np.ndarray) ->
     return drop
 
 
+#: A piece cut off from the dual with at least this many faces, on the
+#: data's border (:data:`WIDE_BORDER_SHARE`), is a flap of the data
+#: (:func:`_open_flaps`).
+FLAP_MIN_FACES = 4
+
+
+def _piece_ids(faces: np.ndarray, k: int) -> np.ndarray:
+    """The connected piece ``(F,)`` of each of ``faces (F, 3)`` (over ``k`` vertices)."""
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components
+
+    e = edges_of(faces)[0]
+    _, comp = connected_components(coo_matrix((np.ones(len(e)), (e[:, 0], e[:, 1])), shape=(k, k)), directed=False)
+    return comp[faces[:, 0]]
+
+
+def _open_flaps(faces: np.ndarray, drop: np.ndarray, labels: np.ndarray, border, k: int) -> np.ndarray:
+    """``(F,) bool``: the faces of the pieces cut off from the dual
+    (``drop``) that are a flap of open data: at least
+    :data:`FLAP_MIN_FACES` faces, and at least :data:`WIDE_BORDER_SHARE` of
+    their patches with :data:`WIDE_BORDER_POINTS` points on a border of the
+    data (``border``: point ids -> bool; ``labels (n,)``: the points'
+    patches).  Such a piece touches the rest only through a neck narrower
+    than a patch (bun000, K = 400, seed 3: a sheet seen at a grazing angle,
+    about 4 samples wide, 11 patches; dropped, its points were up to 7 % of
+    the diagonal from the mesh); its patches are its own, so it covers data
+    that no other face does.  A piece a repair cut off on closed data (the
+    bunny's ear at K = 100) holds no border: it is dropped and refined."""
+    out = np.zeros(len(faces), bool)
+    idx = np.flatnonzero(drop)
+    if idx.size < FLAP_MIN_FACES:
+        return out
+    cut = faces[idx]
+    piece = _piece_ids(cut, k)
+    for pid in np.flatnonzero(np.bincount(piece) >= FLAP_MIN_FACES).tolist():
+        sel = piece == pid
+        if border_share(np.unique(cut[sel]), labels, border, WIDE_BORDER_POINTS) >= WIDE_BORDER_SHARE:
+            out[idx[sel]] = True
+    return out
+
+
 def _spurious_components(faces: np.ndarray, pairs: np.ndarray, k: int) -> np.ndarray:
     """Faces of dual components that are not the largest one within their
     connected piece of the patch adjacency graph (pieces cut off by repairs)."""
@@ -1036,6 +1077,7 @@ def build_dual(
     strip_border=None,
     flip_valence: bool = True,
     wide: float | None = None,
+    flaps: bool = False,
 ) -> Dual:
     """The dual complex of ``K`` patches: centroids ``(K, 3)``, patch normals
     ``(K, 3)``, PAT pairs ``(P, 2)``, the input ``points (n, 3)`` and their
@@ -1049,7 +1091,9 @@ def build_dual(
     ``wide``: a hole whose loop through the centroids is at least this wide
     (:func:`_loop_width`) is kept open where its patches hold the data's border
     (:data:`WIDE_BORDER_SHARE`; the mesh at a K too coarse for the gap probes
-    to see a wide opening of its finer reference)."""
+    to see a wide opening of its finer reference); ``flaps``: a piece cut
+    off that no strip nor bridge joins to the rest stays, as a piece of its
+    own, where it is a flap of open data (:func:`_open_flaps`)."""
     from scipy.spatial import cKDTree
 
     if tree is None or tree.n != len(points):
@@ -1065,7 +1109,8 @@ def build_dual(
     tri = tri[first]
     order = np.argsort(-votes, kind="stable")
     faces, fvotes = tri[order], votes[order]
-    stats = {"proposed": int(uk.size), "agreed": int((votes >= 3).sum()), "filled": 0, "removed": 0, "hinges": 0, "rejoined": 0, "bridged": 0}
+    stats = {"proposed": int(uk.size), "agreed": int((votes >= 3).sum()), "filled": 0, "removed": 0, "hinges": 0, "rejoined": 0, "bridged": 0, "flaps": 0}
+    flap = np.zeros(k, bool)  # patches of flaps kept as pieces of their own (:func:`_open_flaps`)
     kept_open: set[tuple[int, ...]] = set()  # holes left open (openings, or no fill found)
     openings: set[tuple[int, ...]] = set()  # holes judged openings of the data
     partial_tried: set[tuple[int, ...]] = set()  # openings whose on-data part was filled once
@@ -1116,7 +1161,7 @@ def build_dual(
             continue
         # 3. pieces cut off from their surface, and faces that prevent a
         # consistent orientation
-        drop = _spurious_components(faces, pairs, k)
+        drop = _spurious_components(faces, pairs, k) & ~flap[faces].all(axis=1)
         if drop.any():
             strips = _rejoin_cut_off(faces, drop, centroids)
             if strips:
@@ -1130,6 +1175,15 @@ def build_dual(
                 fvotes = np.concatenate([fvotes, np.zeros(len(bridges), np.int64)])
                 stats["bridged"] += len(bridges) // 2
                 continue
+            rim = border if border is not None else strip_border
+            if flaps and rim is not None:
+                # a flap of open data that no strip nor bridge joins to the
+                # rest stands as a piece of its own rather than being dropped
+                keep = _open_flaps(faces, drop, labels, rim, k)
+                if keep.any():
+                    flap[faces[keep].reshape(-1)] = True
+                    stats["flaps"] += int(len(np.unique(_piece_ids(faces[keep], k))))
+                    drop &= ~keep
         if not drop.any() and not _orientable(faces):
             drop = _local_twist(faces, fvotes)
             if not drop.any():
