@@ -620,9 +620,10 @@ REF_MIN_PATCHES = 128
 
 def _reference_shape(prep: _Prepared, part, k: int, *, device, seed: int, keep: dict | None = None) -> tuple[tuple[int, bool, int] | None, float]:
     """The genus, closedness and wide openings (:func:`_wide_openings`) the
-    mesh at ``k`` is to have, and the seconds it took: an input mesh's own (where it has a genus); for a point cloud
-    the dual's of ``part`` with every patch split in two, twice (a patch half
-    as wide keeps handles and thin parts that large ones lose: the rocker arm
+    mesh at ``k`` is to have, and the seconds it took: an input mesh's own
+    (where it has a genus); for a point cloud the dual's of ``part`` with
+    every patch split in two, twice (a patch half as wide keeps handles and
+    thin parts that large ones lose: the rocker arm
     points, genus 1 so at K = 50-70 and every one of 10 seeds, where K
     itself lost it at 5 of 30), once where 4 ``k`` patches would have under
     :data:`REF_POINTS_PER_PATCH` points or be over :data:`REF_MAX_PATCHES`,
@@ -680,8 +681,8 @@ WIDE_OPENING = 1.5
 
 def _wide_openings(verts: np.ndarray, faces: np.ndarray, k: int, edges: tuple | None = None) -> tuple[int, float | None]:
     """The number of border loops of the mesh ``verts (V, 3)``, ``faces (F,
-    3)`` at least :data:`WIDE_OPENING` patches of ``k`` across (a loop's
-    area: that of its vector area; ``edges``: the mesh's
+    3)`` at least :data:`WIDE_OPENING` patches of ``k`` across
+    (:func:`polyhedron._loop_width`; ``edges``: the mesh's
     :func:`topology.edges_of` edges and face counts, if known), and that
     width (None: no border)."""
     from .polyhedron import _loop_width, border_edge_loops
