@@ -1111,6 +1111,7 @@ def build_dual(
     faces, fvotes = tri[order], votes[order]
     stats = {"proposed": int(uk.size), "agreed": int((votes >= 3).sum()), "filled": 0, "removed": 0, "hinges": 0, "rejoined": 0, "bridged": 0, "flaps": 0}
     flap = np.zeros(k, bool)  # patches of flaps kept as pieces of their own (:func:`_open_flaps`)
+    rim = border if border is not None else strip_border  # the data's border test, either kind
     kept_open: set[tuple[int, ...]] = set()  # holes left open (openings, or no fill found)
     openings: set[tuple[int, ...]] = set()  # holes judged openings of the data
     partial_tried: set[tuple[int, ...]] = set()  # openings whose on-data part was filled once
@@ -1175,7 +1176,6 @@ def build_dual(
                 fvotes = np.concatenate([fvotes, np.zeros(len(bridges), np.int64)])
                 stats["bridged"] += len(bridges) // 2
                 continue
-            rim = border if border is not None else strip_border
             if flaps and rim is not None:
                 # a flap of open data that no strip nor bridge joins to the
                 # rest stands as a piece of its own rather than being dropped
@@ -1213,21 +1213,19 @@ def build_dual(
         used[faces.reshape(-1)] = True
         for loop in loops:
             lp = np.array(loop)
-            if strip_border is not None and len(loop) >= STRIP_RIM * np.sqrt(comp_size[comp_of[lp[0]]]):
-                if border_share(lp, labels, strip_border) >= STRIP_SHARE:
-                    kept_open.add(tuple(sorted(loop)))
-                    openings.add(tuple(sorted(loop)))
-                    continue
-            if border is not None and border_share(lp, labels, border) >= BORDER_SHARE:
+            # along the data's border: a strip's whole rim, an input mesh's
+            # border, or a hole as wide as ``wide``
+            along = (
+                (strip_border is not None and len(loop) >= STRIP_RIM * np.sqrt(comp_size[comp_of[lp[0]]])
+                 and border_share(lp, labels, strip_border) >= STRIP_SHARE)
+                or (border is not None and border_share(lp, labels, border) >= BORDER_SHARE)
+                or (wide is not None and rim is not None and _loop_width(centroids[lp]) >= wide
+                    and border_share(lp, labels, rim, WIDE_BORDER_POINTS) >= WIDE_BORDER_SHARE)
+            )
+            if along:
                 kept_open.add(tuple(sorted(loop)))
                 openings.add(tuple(sorted(loop)))
                 continue
-            rim = border if border is not None else strip_border
-            if wide is not None and rim is not None and _loop_width(centroids[lp]) >= wide:
-                if border_share(lp, labels, rim, WIDE_BORDER_POINTS) >= WIDE_BORDER_SHARE:
-                    kept_open.add(tuple(sorted(loop)))
-                    openings.add(tuple(sorted(loop)))
-                    continue
             if len(loop) == 3 and tuple(sorted(loop)) in face_keys:
                 # the rim of a lone triangle (a piece of the data three
                 # patches large): its fill would be the same face again
