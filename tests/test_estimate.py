@@ -160,6 +160,16 @@ def test_open_cylinder(k):
     assert_cts(estimate(shapes.open_cylinder(), k), genus=0, loops=2)
 
 
+@pytest.mark.parametrize("s, seed", [(1, 5634), (0, 69922)])
+def test_a_coarse_open_cylinder_keeps_both_rims(s, seed):
+    """``bench/random_topology.py --shapes``: 2 of 1,294 draws wrong, the open
+    cylinder at K = 6, both rims capped by a junction of the three patches
+    round each (they meet pairwise on the rim, all three nowhere)."""
+    r = estimate(shapes.open_cylinder(8000, seed=s), 6, seed=seed)
+    assert_cts(r, genus=0, loops=2)
+    assert r.stats["patches"] == 6
+
+
 @pytest.mark.parametrize("k", [50, 200, 800])
 def test_disk(k):
     assert_cts(estimate(shapes.disk(), k), genus=0, loops=1)
@@ -531,10 +541,10 @@ def test_two_objects_are_meshed_each():
 
 
 @settings(max_examples=6, deadline=None, suppress_health_check=[HealthCheck.too_slow])
-@given(k=st.integers(40, 600), seed=st.integers(0, 2**16))
+@given(k=st.integers(6, 600), seed=st.integers(0, 2**16))
 def test_property_sphere_and_cylinder(k, seed):
-    # k >= 40: at k = 20 a patch is as wide as the cylinder's radius and the
-    # closed-ball condition fails (one rim is closed over), see the notes
+    # from k = 6: the cylinder at K = 6-40, samples 0-4, seeds 0-2, 525 runs,
+    # keeps both rims (a rim's cap is no junction: polyhedron._false_junctions)
     assert_cts(estimate(shapes.sphere(8000, seed=seed % 7), k, seed=seed), genus=0, loops=0)
     assert_cts(estimate(shapes.open_cylinder(8000, seed=seed % 5), k, seed=seed), genus=0, loops=2)
 

@@ -303,3 +303,44 @@ def test_no_bridge_across_a_wide_gap_a_fold_or_off_the_border(gap, lift, on_bord
     c, f, pairs, drop, labels, border = _flap(gap, (1, 4), lift)
     test = border if on_border else (lambda idx: np.zeros(len(idx), bool))
     assert _bridge_cut_off(f, drop, c, pairs, set(), labels, test) == []
+
+
+def _sectors(pts: np.ndarray, m: int = 3) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Labels of ``pts (n, 3)`` by angle round the z axis in ``m`` sectors,
+    their centroids ``(m, 3)`` and a 12-nearest graph ``(E, 2)``."""
+    from scipy.spatial import cKDTree
+
+    labels = ((np.arctan2(pts[:, 1], pts[:, 0]) + np.pi) / (2 * np.pi) * m).astype(np.int64) % m
+    cents = np.stack([pts[labels == i].mean(axis=0) for i in range(m)])
+    nb = cKDTree(pts).query(pts, 13)[1][:, 1:]
+    edges = np.c_[np.repeat(np.arange(len(pts)), 12), nb.reshape(-1)]
+    return labels, cents, edges
+
+
+@pytest.mark.parametrize("shape", ["rim", "disk", "cone"])
+def test_a_cap_over_a_rim_is_no_junction(shape):
+    """Three patches round an open cylinder's rim each meet the next, and
+    all three nowhere: the junction they propose (an open cylinder at K =
+    6, 2 of 234 random draws: both rims capped, genus 0 with no loop) is
+    false.  Three sectors of a disk, or of a cone sharp enough that the
+    mid-point of their centroids lies well off the data, meet at the centre
+    (the apex): a junction."""
+    from scipy.spatial import cKDTree
+
+    from topoest_cl.polyhedron import JUNCTION_GAP, _false_junctions
+
+    rng = np.random.default_rng(0)
+    t = rng.uniform(0, 2 * np.pi, 3000)
+    if shape == "rim":
+        r, z = np.ones(3000), rng.uniform(0, 1, 3000)
+    else:
+        r = np.sqrt(rng.uniform(0, 1, 3000))
+        z = -3.0 * r if shape == "cone" else np.zeros(3000)
+    pts = np.c_[r * np.cos(t), r * np.sin(t), z]
+    labels, cents, edges = _sectors(pts)
+    tri = np.array([[0, 1, 2]])
+    c = cents[tri[0]]
+    gap = cKDTree(pts).query(c.mean(axis=0))[0] / np.linalg.norm(c - np.roll(c, 1, axis=0), axis=1).mean()
+    # the rim's and the cone's mid-points are off the data, the disk's on it
+    assert (gap >= JUNCTION_GAP) == (shape != "disk")
+    assert _false_junctions(tri, cents, cKDTree(pts), labels, edges).tolist() == [shape == "rim"]

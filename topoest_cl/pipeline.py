@@ -1104,7 +1104,7 @@ def _dual_stage(prep: _Prepared, part, k: int, timings: dict[str, float], flip_v
     # A point cloud's border test is not as sure (the rocker arm's rows of
     # samples give false border points): its holes are judged by their fill
     dual = build_dual(cents, pnormals, pairs, sp, labels, tree=getattr(surface, "tree", None), border=surface.border if surface.is_mesh else None, strip_border=None if surface.is_mesh else surface.border,
-                      flip_valence=flip_valence, wide=wide, flaps=flaps)
+                      flip_valence=flip_valence, wide=wide, flaps=flaps, edges=surface.edges)
     timings["polyhedron"] = time.perf_counter() - t0
     return labels, sub, kk, cents, pairs, support, dual
 

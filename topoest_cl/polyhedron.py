@@ -1064,6 +1064,49 @@ def _add_edges(edge_set: set[tuple[int, int]], tris: list[tuple[int, int, int]])
         edge_set.update({(min(a, b), max(a, b)), (min(b, c), max(b, c)), (min(a, c), max(a, c))})
 
 
+#: A proposed junction whose mid-point (of its three centroids) lies at
+#: least this share of its mean side from the nearest sample may be false
+#: (:func:`_false_junctions`).  Measured: the three patches round an open
+#: cylinder's rim at K = 6 propose a cap at 0.63-0.64; the proposals taken
+#: on the data files and the tests' shapes (K = 6-807) reach 0.53 (a torus
+#: at K = 12), those of them that no point meets 0.28.
+JUNCTION_GAP = 0.45
+
+
+def _false_junctions(tri: np.ndarray, centroids: np.ndarray, tree, labels: np.ndarray, edges: np.ndarray) -> np.ndarray:
+    """``(J,) bool``: proposed junctions ``tri (J, 3)`` that are no meeting
+    of their three patches: the mid-point of their centroids at least
+    :data:`JUNCTION_GAP` of their mean side off the data, and no point of
+    one of the three with graph ``edges (m, 2)`` to both others (the
+    patches round a rim each meet the next on the rim, and all three
+    nowhere: a cap over the opening).  ``labels (n,)``: the points' patches."""
+    c = centroids[tri]
+    side = np.linalg.norm(c - np.roll(c, 1, axis=1), axis=2).mean(axis=1)
+    far = np.flatnonzero(tree.query(c.mean(axis=1))[0] >= JUNCTION_GAP * side)
+    out = np.zeros(len(tri), bool)
+    if far.size == 0:
+        return out
+    k = centroids.shape[0]
+    involved = np.zeros(k + 1, bool)
+    involved[tri[far].reshape(-1)] = True
+    la, lb = labels[edges[:, 0]], labels[edges[:, 1]]
+    m = (la != lb) & involved[la] & involved[lb]
+    # (point, patch it touches) pairs, each point's own patch besides
+    p = np.r_[edges[m, 0], edges[m, 1]].astype(np.int64)
+    q = np.r_[lb[m], la[m]].astype(np.int64)
+    touch = unique1d(p * (k + 1) + q)
+    p, q = touch // (k + 1), touch % (k + 1)
+    own = labels[p].astype(np.int64)
+    for j in far.tolist():
+        a, b, d = tri[j].tolist()
+        met = np.zeros(len(p), np.int64)
+        for x in (a, b, d):
+            met += ((q == x) & (own != x) & ((own == a) | (own == b) | (own == d))).astype(np.int64)
+        # a point of one of them touching the other two
+        out[j] = not (np.bincount(p[met > 0], minlength=1).max(initial=0) >= 2)
+    return out
+
+
 def build_dual(
     centroids: np.ndarray,
     normals: np.ndarray,
@@ -1078,6 +1121,7 @@ def build_dual(
     flip_valence: bool = True,
     wide: float | None = None,
     flaps: bool = False,
+    edges: np.ndarray | None = None,
 ) -> Dual:
     """The dual complex of ``K`` patches: centroids ``(K, 3)``, patch normals
     ``(K, 3)``, PAT pairs ``(P, 2)``, the input ``points (n, 3)`` and their
@@ -1093,7 +1137,10 @@ def build_dual(
     (:data:`WIDE_BORDER_SHARE`; the mesh at a K too coarse for the gap probes
     to see a wide opening of its finer reference); ``flaps``: a piece cut
     off that no strip nor bridge joins to the rest stays, as a piece of its
-    own, where it is a flap of open data (:func:`_open_flaps`)."""
+    own, where it is a flap of open data (:func:`_open_flaps`); ``edges``:
+    the points' graph ``(m, 2)``, by which a proposed junction whose
+    mid-point lies off the data is dropped where no point meets its three
+    patches (:func:`_false_junctions`)."""
     from scipy.spatial import cKDTree
 
     if tree is None or tree.n != len(points):
@@ -1107,9 +1154,12 @@ def build_dual(
     key = (tri[:, 0] * k + tri[:, 1]) * k + tri[:, 2]
     uk, first, votes = np.unique(key, return_index=True, return_counts=True)
     tri = tri[first]
+    false = _false_junctions(tri, centroids, tree, labels, edges) if edges is not None else np.zeros(len(tri), bool)
+    tri, votes = tri[~false], votes[~false]
     order = np.argsort(-votes, kind="stable")
     faces, fvotes = tri[order], votes[order]
-    stats = {"proposed": int(uk.size), "agreed": int((votes >= 3).sum()), "filled": 0, "removed": 0, "hinges": 0, "rejoined": 0, "bridged": 0, "flaps": 0}
+    stats = {"proposed": int(uk.size), "agreed": int((votes >= 3).sum()), "filled": 0, "removed": 0, "hinges": 0, "rejoined": 0, "bridged": 0, "flaps": 0,
+             "false_junctions": int(false.sum())}
     flap = np.zeros(k, bool)  # patches of flaps kept as pieces of their own (:func:`_open_flaps`)
     rim = border if border is not None else strip_border  # the data's border test, either kind
     kept_open: set[tuple[int, ...]] = set()  # holes left open (openings, or no fill found)
