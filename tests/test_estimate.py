@@ -841,6 +841,39 @@ def test_the_reference_doubles_once_past_its_patch_cap(monkeypatch):
     assert sizes == [50, 100]
 
 
+def test_a_small_handle_of_the_reference_is_checked_finer(monkeypatch):
+    """``bench/random_topology.py``: the rocker arm points at K = 38, seed
+    54323, came out of genus 2, the reference's (154 patches, a handle two
+    rings round); once finer (304 patches) the reference has genus 1.  With
+    the check off (no handle counted as local) the old result comes back."""
+    import topoest_cl.pipeline as P
+
+    v = io.read_points(data_file("rocker-arm.obj"))
+    r = estimate(v, 38, seed=54323, adapt_iterations=0)
+    assert_cts(r, genus=1, loops=0)
+    assert r.stats["reference_genus"] == 1
+    monkeypatch.setattr(P, "local_handles", lambda faces, nv, rings, centres=None: np.zeros(nv, bool))
+    old = estimate(v, 38, seed=54323, adapt_iterations=0)
+    assert (old.stats["reference_genus"], old.stats["genus"]) == (2, 2)
+
+
+@pytest.mark.parametrize("k, seed", [(8, 82560), (11, 86453)])
+def test_a_border_of_a_coarse_reference_is_checked_finer(k, seed, monkeypatch):
+    """``bench/random_topology.py``: the rocker arm points at K = 8 and 11
+    kept a hole of 25 patches that their reference had too (128 and 176
+    patches, 15 of the hole's with 2-6 border points each); once finer
+    (256) the reference is closed, and so is the mesh.  With the check off
+    (REF_CHECK_PATCHES = 0) the hole comes back."""
+    import topoest_cl.pipeline as P
+
+    v = io.read_points(data_file("rocker-arm.obj"))
+    r = estimate(v, k, seed=seed, adapt_iterations=0)
+    assert_cts(r, genus=1, loops=0)
+    monkeypatch.setattr(P, "REF_CHECK_PATCHES", 0)
+    old = estimate(v, k, seed=seed, adapt_iterations=0)
+    assert (old.stats["genus"], old.stats["boundary_loops"]) == (1, 1)
+
+
 def test_shape_rounds_give_up_on_an_unreachable_reference(monkeypatch):
     """A reference the refinement cannot meet (here a false genus 2 for the
     rocker arm) costs :data:`SHAPE_ROUNDS` rounds and leaves the first mesh."""

@@ -18,7 +18,7 @@ from .metrics import HAUSDORFF_SAMPLES
 from .report import ANGLE_BINS, angle_histogram, quality
 from .subcluster import subcluster
 from .surface import MeshSurface, PointSurface, Surface, subdivide_midpoints
-from .topology import analyse, edges_of, face_adjacency, orient_faces, surface_shape
+from .topology import analyse, edges_of, face_adjacency, local_handles, orient_faces, surface_shape
 from .triangulation import border_band, border_half_edges, border_points, fan_triangulate, patch_polygons, vertex_rings
 from .validate import MIN_POINTS_PER_PATCH, as_points, check_k
 
@@ -616,6 +616,11 @@ REF_MAX_PATCHES = 20_000
 #: arm points at K = 8 and 9, seeds drawn at random: 4 K patches lost the
 #: handle at 5 of 7, 64 at 1 of them, 128 at none)
 REF_MIN_PATCHES = 128
+#: A reference handle found within this many rings of a patch centre
+#: (:func:`topology.local_handles`) is checked by a reference once finer.
+REF_HANDLE_RINGS = 2
+#: ... as is a border of a reference of fewer patches than this.
+REF_CHECK_PATCHES = 2 * REF_MIN_PATCHES
 
 
 def _reference_shape(prep: _Prepared, part, k: int, *, device, seed: int, keep: dict | None = None) -> tuple[tuple[int, bool, int] | None, float]:
@@ -655,10 +660,24 @@ def _reference_shape(prep: _Prepared, part, k: int, *, device, seed: int, keep: 
     # (edge flips leave the shape as it is: 10^6 points, K = 10,000, 1.2 s
     # of the reference's 14 at 40,000 patches)
     stage = _dual_stage(prep, fine, fine.k, {}, flip_valence=False)
+    shape = surface_shape(stage[-1].faces) if len(stage[-1].faces) else None
+    if (shape is not None and 2 * fine.k * REF_POINTS_PER_PATCH <= n and 2 * fine.k <= REF_MAX_PATCHES
+            and ((shape[1] > 0 and stage[2] < REF_CHECK_PATCHES) or (shape[0] > 0 and local_handles(stage[-1].faces, stage[2], REF_HANDLE_RINGS).any()))):
+        # a handle within a few rings, or a border of a reference this
+        # coarse, may be the sampling's: a finer reference tells (the rocker
+        # arm points at K = 38, seed 54323: genus 2 by a handle 2 rings
+        # round at 154 patches, genus 1 at 304, and the mesh made the handle
+        # too; a double torus's at K = 12, three seeds, stays at 304-328.  K
+        # = 8, seed 82560, and 11, 86453: a hole of 25 patches at 128 and
+        # 176, none at 256, and the mesh kept it)
+        finer = refine(surface.points, fine, np.arange(fine.k), seed=seed, device=device, max_iter=REF_LLOYD)
+        stage2 = _dual_stage(prep, finer, finer.k, {}, flip_valence=False)
+        shape2 = surface_shape(stage2[-1].faces) if len(stage2[-1].faces) else None
+        if shape2 is not None and shape2[0] >= 0 and (shape2[0] < shape[0] or (shape2[0] == shape[0] and shape2[1] < shape[1])):
+            fine, stage, shape = finer, stage2, shape2
     cents, dual = stage[3], stage[-1]
     if keep is not None:
         keep["partition"] = fine
-    shape = surface_shape(dual.faces) if len(dual.faces) else None
     if shape is None or shape[0] < 0:
         return None, time.perf_counter() - t0
     wide, rim = _wide_openings(cents, dual.faces, k) if shape[1] else (0, None)
@@ -809,7 +828,6 @@ def _handle_rounds(prep: _Prepared, k: int, rounds: tuple, ref: tuple[int, bool,
     a handle across a groove, 0 after one round.  Returns the result and
     the number of rounds run."""
     from .partition import reseed
-    from .topology import local_handles
 
     if ref is not None or prep.surface.is_mesh or int(rounds[0].stats["genus"]) <= 0:
         return rounds, 0
