@@ -1096,14 +1096,22 @@ def _false_junctions(tri: np.ndarray, centroids: np.ndarray, tree, labels: np.nd
     q = np.r_[lb[m], la[m]].astype(np.int64)
     touch = unique1d(p * (k + 1) + q)
     p, q = touch // (k + 1), touch % (k + 1)
-    own = labels[p].astype(np.int64)
-    for j in far.tolist():
-        a, b, d = tri[j].tolist()
-        met = np.zeros(len(p), np.int64)
-        for x in (a, b, d):
-            met += ((q == x) & (own != x) & ((own == a) | (own == b) | (own == d))).astype(np.int64)
-        # a point of one of them touching the other two
-        out[j] = not (np.bincount(p[met > 0], minlength=1).max(initial=0) >= 2)
+    out[far] = True
+    if p.size == 0:
+        return out
+    # each point's own patch with every two patches it touches: the triples
+    # that meet at it (a point touches a few patches: a loop over those few)
+    start = np.flatnonzero(np.r_[True, p[1:] != p[:-1]])
+    count = np.diff(np.r_[start, p.size])
+    own = labels[p[start]].astype(np.int64)
+    met = [np.zeros(0, np.int64)]
+    for i in range(int(count.max(initial=0))):
+        for j in range(i + 1, int(count.max(initial=0))):
+            g = np.flatnonzero(count > j)
+            t = np.sort(np.stack([own[g], q[start[g] + i], q[start[g] + j]], axis=1), axis=1)
+            met.append((t[:, 0] * (k + 1) + t[:, 1]) * (k + 1) + t[:, 2])
+    f = np.sort(tri[far], axis=1).astype(np.int64)
+    out[far] = ~np.isin((f[:, 0] * (k + 1) + f[:, 1]) * (k + 1) + f[:, 2], np.concatenate(met))
     return out
 
 
