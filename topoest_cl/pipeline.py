@@ -654,13 +654,19 @@ def _reference_shape(prep: _Prepared, part, k: int, *, device, seed: int, keep: 
                       if (2**d) * part.k * REF_POINTS_PER_PATCH <= n and (d == 1 or (2**d) * part.k <= REF_MAX_PATCHES)), 0)
     if not doublings:
         return None, time.perf_counter() - t0
+    def doubled(p):
+        return refine(surface.points, p, np.arange(p.k), seed=seed, device=device, max_iter=REF_LLOYD)
+
+    def dual_shape(p):
+        # (edge flips leave the shape as it is: 10^6 points, K = 10,000, 1.2 s
+        # of the reference's 14 at 40,000 patches)
+        st = _dual_stage(prep, p, p.k, {}, flip_valence=False)
+        return st, surface_shape(st[-1].faces) if len(st[-1].faces) else None
+
     fine = part
     for _ in range(doublings):
-        fine = refine(surface.points, fine, np.arange(fine.k), seed=seed, device=device, max_iter=REF_LLOYD)
-    # (edge flips leave the shape as it is: 10^6 points, K = 10,000, 1.2 s
-    # of the reference's 14 at 40,000 patches)
-    stage = _dual_stage(prep, fine, fine.k, {}, flip_valence=False)
-    shape = surface_shape(stage[-1].faces) if len(stage[-1].faces) else None
+        fine = doubled(fine)
+    stage, shape = dual_shape(fine)
     if (shape is not None and 2 * fine.k * REF_POINTS_PER_PATCH <= n and 2 * fine.k <= REF_MAX_PATCHES
             and ((shape[1] > 0 and stage[2] < REF_CHECK_PATCHES) or (shape[0] > 0 and local_handles(stage[-1].faces, stage[2], REF_HANDLE_RINGS).any()))):
         # a handle within a few rings, or a border of a reference this
@@ -670,10 +676,10 @@ def _reference_shape(prep: _Prepared, part, k: int, *, device, seed: int, keep: 
         # too; a double torus's at K = 12, three seeds, stays at 304-328.  K
         # = 8, seed 82560, and 11, 86453: a hole of 25 patches at 128 and
         # 176, none at 256, and the mesh kept it)
-        finer = refine(surface.points, fine, np.arange(fine.k), seed=seed, device=device, max_iter=REF_LLOYD)
-        stage2 = _dual_stage(prep, finer, finer.k, {}, flip_valence=False)
-        shape2 = surface_shape(stage2[-1].faces) if len(stage2[-1].faces) else None
-        if shape2 is not None and shape2[0] >= 0 and (shape2[0] < shape[0] or (shape2[0] == shape[0] and shape2[1] < shape[1])):
+        finer = doubled(fine)
+        stage2, shape2 = dual_shape(finer)
+        # a lower genus, or the same with fewer loops
+        if shape2 is not None and shape2[0] >= 0 and shape2[:2] < shape[:2]:
             fine, stage, shape = finer, stage2, shape2
     cents, dual = stage[3], stage[-1]
     if keep is not None:
