@@ -170,6 +170,24 @@ def test_a_coarse_open_cylinder_keeps_both_rims(s, seed):
     assert r.stats["patches"] == 6
 
 
+def test_a_four_patch_junction_cut_open_is_taken(monkeypatch):
+    """``bench/random_topology.py --shapes --seed 3``: 1 of 1,878 draws
+    wrong, the open cylinder (sample 1) at K = 6, seed 71583, with one loop.
+    At the second round's 12 patches, four of them (a cycle in the PAT with
+    neither diagonal) meet at a point of the band, no three of them form a
+    junction, so no face covered it and the band was cut from rim to rim
+    into the rims' loops, where no hole fill sees it.  The dual now takes
+    such a cut-open four-patch junction (:func:`polyhedron.quad_junctions`);
+    without it the old wrong answer comes back."""
+    from topoest_cl import polyhedron
+
+    p = shapes.open_cylinder(8000, seed=1)
+    r = estimate(p, 6, seed=71583)
+    assert_cts(r, genus=0, loops=2)
+    monkeypatch.setattr(polyhedron, "QUADS", False)
+    assert estimate(p, 6, seed=71583).stats["boundary_loops"] == 1
+
+
 @pytest.mark.parametrize("k", [50, 200, 800])
 def test_disk(k):
     assert_cts(estimate(shapes.disk(), k), genus=0, loops=1)

@@ -233,6 +233,39 @@ def test_umbrella_candidates_are_the_delaunay_triangles_of_a_plane(seed):
     assert got == want
 
 
+def test_quad_junctions_are_four_patches_met_at_a_point():
+    """Four patches round a point in a plane (the quadrants of a square),
+    each adjacent to the two beside it and not to the one across: every
+    star sees its two neighbours next to each other, so the cycle is a
+    four-patch junction, split along the shorter diagonal.  The link of a
+    valence-4 patch (a fifth patch in the middle, adjacent to all four) is
+    the same cycle without a diagonal, and is none: there the centre lies
+    between the two in every star."""
+    from topoest_cl.polyhedron import quad_junctions, umbrella_candidates
+
+    c = np.array([[1.0, 1.2, 0], [-1.0, 1.2, 0], [-1.0, -1.2, 0], [1.0, -1.2, 0]])
+    ring = np.array([[0, 1], [1, 2], [2, 3], [0, 3]])
+    normals = np.tile([0.0, 0, 1], (4, 1))
+    tri, gaps = umbrella_candidates(c, normals, ring, gaps=True)
+    assert len(tri) == 0 and len(gaps) == 4
+    q = quad_junctions(gaps, c)
+    assert q.shape == (1, 4)
+    # a cycle of the four, its first and third corners the shorter diagonal
+    assert sorted(q[0].tolist()) == [0, 1, 2, 3]
+    assert all(tuple(sorted((q[0][i], q[0][(i + 1) % 4]))) in {tuple(x) for x in ring.tolist()} for i in range(4))
+    assert {q[0][0], q[0][2]} in ({0, 2}, {1, 3})
+    # the diagonals 0-2 and 1-3 are equally long: stretch it, the other wins
+    c2 = c * [1.0, 3.0, 1.0]
+    c2[0] += [0.3, 0, 0]
+    q2 = quad_junctions(umbrella_candidates(c2, normals, ring, gaps=True)[1], c2)
+    d = lambda a, b: np.linalg.norm(c2[a] - c2[b])  # noqa: E731
+    assert d(q2[0][0], q2[0][2]) <= d(q2[0][1], q2[0][3])
+    centre = np.r_[c, [[0.0, 0, 0]]]
+    spokes = np.r_[ring, [[0, 4], [1, 4], [2, 4], [3, 4]]]
+    tri5, gaps5 = umbrella_candidates(centre, np.tile([0.0, 0, 1], (5, 1)), spokes, gaps=True)
+    assert len(tri5) == 4 * 3 and len(quad_junctions(gaps5, centre)) == 0
+
+
 def _grid(nx: int, ny: int, x0: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """A planar grid of unit squares, two triangles each, from x = x0:
     vertices ``(nx ny, 3)``, faces, and the vertex ids ``(nx, ny)``."""

@@ -16,7 +16,9 @@ never a bad mesh.  A large piece cut off by the repairs is joined to the
 rest again by a strip between the two border loops (:func:`_rejoin_cut_off`).
 Where four patches meet (the two opposite patches of a dual edge touch as
 well), the diagonal that brings their valences closer to 6 is taken
-(:func:`_valence_flips`).
+(:func:`_valence_flips`); four patches that meet with neither diagonal
+adjacent, where the dual leaves them cut open, are joined by two triangles
+(:func:`quad_junctions`, :func:`_open_quads`).
 A hole along a border of the data is an opening (:data:`BORDER_SHARE`);
 another hole is filled by ear-clipping (diagonals between adjacent patches
 first) unless its fill would span a gap in the data or lie on data that is
@@ -57,9 +59,11 @@ def _pair_keys(a: np.ndarray, b: np.ndarray, k: int) -> np.ndarray:
     return lo.astype(np.int64) * k + hi
 
 
-def umbrella_candidates(centroids: np.ndarray, normals: np.ndarray, pairs: np.ndarray) -> np.ndarray:
+def umbrella_candidates(centroids: np.ndarray, normals: np.ndarray, pairs: np.ndarray, gaps: bool = False):
     """Junction proposals ``(M, 3)`` (each row: patch, neighbour t, neighbour t+1)
-    from the local Delaunay star of every patch in its tangent plane."""
+    from the local Delaunay star of every patch in its tangent plane.  With
+    ``gaps``, also the consecutive neighbours that are not adjacent themselves
+    ``(G, 3)``, rows alike: ``(proposals, gaps)``."""
     k = centroids.shape[0]
     indptr, nbrs = neighbour_lists(pairs, k)
     deg = np.diff(indptr)
@@ -149,10 +153,53 @@ def umbrella_candidates(centroids: np.ndarray, normals: np.ndarray, pairs: np.nd
     pk = np.sort(_pair_keys(pairs[:, 0], pairs[:, 1], k))
     key = _pair_keys(a, b, k)
     if pk.size == 0:
-        return np.zeros((0, 3), np.int64)
+        return (np.zeros((0, 3), np.int64),) * 2 if gaps else np.zeros((0, 3), np.int64)
     pos = np.clip(np.searchsorted(pk, key), 0, pk.size - 1)
     ok = pk[pos] == key
+    if gaps:
+        return np.stack([r[ok], a[ok], b[ok]], 1), np.stack([r[~ok], a[~ok], b[~ok]], 1)
     return np.stack([r[ok], a[ok], b[ok]], 1)
+
+
+def quad_junctions(gaps: np.ndarray, centroids: np.ndarray) -> np.ndarray:
+    """Four-patch junctions whose diagonals are both missing from the PAT
+    ``(Q, 4)``, each a cycle p-a-d-b (rotated so that its shorter diagonal
+    joins the first and third corners) where each of the four
+    sees its two cycle neighbours next to each other in its star and not
+    adjacent (``gaps``, rows: patch, neighbour, next neighbour, from
+    :func:`umbrella_candidates`); (A
+    valence-4 dual vertex's link is such a cycle too, but there the centre
+    lies between the two neighbours in every star.)"""
+    if len(gaps) < 4:
+        return np.zeros((0, 3), np.int64)
+    k = centroids.shape[0]
+    g = np.c_[gaps[:, 0], np.sort(gaps[:, 1:], axis=1)]
+    g = np.unique(g, axis=0)
+    pk = g[:, 1] * k + g[:, 2]
+    o = np.argsort(pk, kind="stable")
+    g, pk = g[o], pk[o]
+    # two patches p < d with the same non-adjacent pair {a, b} in their stars
+    same = np.flatnonzero(pk[1:] == pk[:-1])
+    if same.size == 0:
+        return np.zeros((0, 3), np.int64)
+    p, d = g[same, 0], g[same + 1, 0]
+    a, b = g[same, 1], g[same, 2]
+    lo, hi = np.minimum(p, d), np.maximum(p, d)
+    # ... and each of a, b with p and d next to each other in its own star
+    gk = (g[:, 0] * k + g[:, 1]) * k + g[:, 2]
+    gk.sort()
+
+    def has(x):
+        pos = np.clip(np.searchsorted(gk, x), 0, gk.size - 1)
+        return gk[pos] == x
+
+    ok = has((a * k + lo) * k + hi) & has((b * k + lo) * k + hi)
+    # (each such cycle is found twice, by either diagonal's pair)
+    ok &= np.minimum(a, b) < lo
+    p, d, a, b = p[ok], d[ok], a[ok], b[ok]
+    # the shorter diagonal from the first corner to the third
+    by_pd = np.linalg.norm(centroids[p] - centroids[d], axis=1) <= np.linalg.norm(centroids[a] - centroids[b], axis=1)
+    return np.where(by_pd[:, None], np.stack([p, a, d, b], 1), np.stack([a, p, b, d], 1))
 
 
 def _border_neighbours(b: np.ndarray) -> dict[int, list[int]]:
@@ -1115,6 +1162,46 @@ def _false_junctions(tri: np.ndarray, centroids: np.ndarray, tree, labels: np.nd
     return out
 
 
+#: Four-patch junctions that the dual cuts open are taken (:func:`_open_quads`).
+QUADS = True
+
+
+def _open_quads(faces: np.ndarray, quads: np.ndarray, centroids: np.ndarray, tree, labels: np.ndarray, edges: np.ndarray | None, border=None) -> np.ndarray:
+    """The two triangles ``(2Q', 3)`` of each of ``quads (Q, 4)``
+    (:func:`quad_junctions`) that ``faces`` leave cut open (no cycle edge in
+    two faces, one at least in none: no loop of the dual's border runs
+    round it, so no hole fill can see it) and whose diagonal is no edge yet, neither half a false
+    junction (:func:`_false_junctions`, where the points' graph ``edges``
+    is given) nor the fill of an opening (:func:`_hole_is_opening`, and
+    along an input mesh's ``border`` by :data:`BORDER_SHARE`, as a hole is).  (Where such quads overlap, the dual's repairs that follow
+    settle it.)"""
+    e, c, _ = edges_of(faces)
+    k = centroids.shape[0]
+    keys = _pair_keys(e[:, 0], e[:, 1], k)
+    o = np.argsort(keys)
+    keys, c = keys[o], c[o]
+
+    def count(x, y):
+        q = _pair_keys(x, y, k)
+        pos = np.clip(np.searchsorted(keys, q), 0, max(keys.size - 1, 0))
+        return np.where(keys[pos] == q, c[pos], 0) if keys.size else np.zeros(q.shape, np.int64)
+
+    ring = np.stack([count(quads[:, i], quads[:, (i + 1) % 4]) for i in range(4)], 1)
+    ok = (ring <= 1).all(axis=1) & (ring == 0).any(axis=1) & (count(quads[:, 0], quads[:, 2]) == 0)
+    q = quads[ok]
+    halves = np.stack([q[:, [0, 1, 2]], q[:, [0, 2, 3]]], 1)
+    if len(q) and edges is not None:
+        halves = halves[~_false_junctions(np.sort(halves.reshape(-1, 3), axis=1), centroids, tree, labels, edges).reshape(-1, 2).any(axis=1)]
+    if len(halves):
+        # ... nor a gap in the data, judged as a hole's fill is (a base hole
+        # of the bunny mesh at K = 64 beside a cut-open quad)
+        used = np.zeros(k, bool)
+        used[faces.reshape(-1)] = True
+        halves = halves[[not _hole_is_opening(h.tolist(), np.r_[h[0], h[1][2]], centroids, tree, labels, used)
+                         and (border is None or border_share(np.r_[h[0], h[1][2]], labels, border) < BORDER_SHARE) for h in halves]]
+    return halves.reshape(-1, 3)
+
+
 def build_dual(
     centroids: np.ndarray,
     normals: np.ndarray,
@@ -1155,7 +1242,8 @@ def build_dual(
         tree = cKDTree(points)
     tree = _SpacingTree(tree)
     k = centroids.shape[0]
-    cand = umbrella_candidates(centroids, normals, pairs)
+    cand, gaps = umbrella_candidates(centroids, normals, pairs, gaps=True)
+    quads = quad_junctions(gaps, centroids) if QUADS else np.zeros((0, 4), np.int64)
     tri = np.sort(cand, axis=1)
     if tri.size == 0:
         raise RuntimeError("no junctions found: the patches do not form a surface (too few patches or points?)")
@@ -1167,7 +1255,7 @@ def build_dual(
     order = np.argsort(-votes, kind="stable")
     faces, fvotes = tri[order], votes[order]
     stats = {"proposed": int(uk.size), "agreed": int((votes >= 3).sum()), "filled": 0, "removed": 0, "hinges": 0, "rejoined": 0, "bridged": 0, "flaps": 0,
-             "false_junctions": int(false.sum())}
+             "false_junctions": int(false.sum()), "quad_junctions": 0}
     flap = np.zeros(k, bool)  # patches of flaps kept as pieces of their own (:func:`_open_flaps`)
     rim = border if border is not None else strip_border  # the data's border test, either kind
     kept_open: set[tuple[int, ...]] = set()  # holes left open (openings, or no fill found)
@@ -1176,6 +1264,25 @@ def build_dual(
     partial_parents: list[frozenset[int]] = []  # their loops' patches
     pat_set = set(map(tuple, np.sort(pairs, axis=1).tolist()))
     bridged: set[frozenset[int]] = set()  # pieces cut off that :func:`_bridge_cut_off` tried
+    quads_tried = False
+
+    def cut_quads() -> bool:
+        # 5. once nothing else changes: four-patch junctions that the dual
+        # cuts open (a cycle edge in no face, none in two), which no hole
+        # fill sees (a band between an open cylinder's rims at K = 6 met at
+        # one, and was cut from rim to rim)
+        nonlocal quads_tried, faces, fvotes
+        if quads_tried or not len(quads):
+            return False
+        quads_tried = True
+        halves = _open_quads(faces, quads, centroids, tree, labels, edges, border)
+        if not len(halves):
+            return False
+        faces = np.concatenate([faces, halves])
+        fvotes = np.concatenate([fvotes, np.full(len(halves), 3, np.int64)])
+        stats["quad_junctions"] += len(halves) // 2
+        return True
+
     for _ in range(max_rounds):
         changed = False
         # 1. edges with more than two triangles: keep the two best supported
@@ -1258,7 +1365,7 @@ def build_dual(
         if not loops:
             # nothing to judge (the last round, as a rule): the edge sets
             # below cost a fifth of the model here (bunny points, K = 800)
-            if changed:
+            if changed or cut_quads():
                 continue
             break
         e, c, fe = edges_of(faces)
@@ -1348,7 +1455,7 @@ def build_dual(
             fvotes = np.concatenate([fvotes, np.zeros(len(added), np.int64)])
             stats["filled"] += len(added)
             changed = True
-        if not changed:
+        if not changed and not cut_quads():
             break
     if faces.size == 0:
         raise RuntimeError("could not build a polyhedral model: no junctions survived")
