@@ -163,3 +163,29 @@ def test_no_local_handle_on_meshes_of_real_handles():
             r = estimate(data, k, adapt_iterations=0)
             assert r.stats["genus"] >= 1
             assert not local_handles(r.faces, len(r.vertices), 3, np.arange(r.stats["patches"])).any()
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_graph_components_number_them_as_scipy_does(seed):
+    """Unsorted edges with repeats, self-loops and isolated vertices, and
+    none at all: the same count and the same labels as scipy's
+    connected_components on a COO matrix (components numbered by their
+    lowest vertex, whatever the order of the edges)."""
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components
+
+    from topoest_cl.topology import graph_components
+
+    rng = np.random.default_rng(seed)
+    n = 500
+    a, b = rng.integers(0, n, 400), rng.integers(0, n, 400)
+    a[:20], b[:20] = a[20:40], a[20:40]  # repeats (reversed) and self-loops below
+    a[40:45] = b[40:45]
+    want = connected_components(coo_matrix((np.ones(a.size), (a, b)), shape=(n, n)), directed=False)
+    got = graph_components(a, b, n)
+    assert got[0] == want[0] and np.array_equal(got[1], want[1])
+    assert 1 < got[0] < n
+    o = np.argsort(a, kind="stable")
+    assert np.array_equal(graph_components(a[o], b[o], n)[1], want[1])
+    none = graph_components(np.zeros(0, np.int64), np.zeros(0, np.int64), 7)
+    assert none[0] == 7 and none[1].tolist() == list(range(7))

@@ -18,7 +18,7 @@ from .metrics import HAUSDORFF_SAMPLES
 from .report import ANGLE_BINS, angle_histogram, quality
 from .subcluster import subcluster
 from .surface import MeshSurface, PointSurface, Surface, subdivide_midpoints
-from .topology import analyse, edges_of, face_adjacency, local_handles, orient_faces, surface_shape
+from .topology import analyse, edges_of, face_adjacency, graph_components, local_handles, orient_faces, surface_shape
 from .triangulation import border_band, border_half_edges, border_points, fan_triangulate, patch_polygons, vertex_rings
 from .validate import MIN_POINTS_PER_PATCH, as_points, check_k
 
@@ -893,8 +893,6 @@ def _dropped_regions(prep: _Prepared, res: TopologyResult, k: int, labels: np.nd
     patch out.  ``labels (n,)``: the points' patches in ``res`` (its first
     vertices are their centroids, -1 for none), to skip the points near
     their own."""
-    from scipy.sparse import coo_matrix
-    from scipy.sparse.csgraph import connected_components
     from scipy.spatial import cKDTree
 
     from .metrics import point_to_mesh
@@ -924,7 +922,7 @@ def _dropped_regions(prep: _Prepared, res: TopologyResult, k: int, labels: np.nd
         return out
     E = prep.surface.edges
     E = E[far[E[:, 0]] & far[E[:, 1]]]
-    _, comp = connected_components(coo_matrix((np.ones(len(E)), (E[:, 0], E[:, 1])), shape=(n, n)), directed=False)
+    _, comp = graph_components(E[:, 0], E[:, 1], n)
     size = np.bincount(comp[far], minlength=n)
     # each point's nearest neighbour among them
     elen = np.linalg.norm(sp[E[:, 0]] - sp[E[:, 1]], axis=1)

@@ -32,7 +32,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .adjacency import neighbour_lists
-from .topology import analyse, edges_of, face_adjacency, orient_faces, unique1d, vertex_fans
+from .topology import analyse, edges_of, face_adjacency, graph_components, orient_faces, unique1d, vertex_fans
 
 
 @dataclass
@@ -495,11 +495,7 @@ def _on_data_part(
 def _dual_components(faces: np.ndarray, edges: np.ndarray, k: int) -> tuple[np.ndarray, np.ndarray]:
     """Connected component of each of the ``k`` dual vertices ``(k,)`` (over
     the dual ``edges``) and the number of used vertices in each component."""
-    from scipy.sparse import coo_matrix
-    from scipy.sparse.csgraph import connected_components
-
-    g = coo_matrix((np.ones(len(edges)), (edges[:, 0], edges[:, 1])), shape=(k, k))
-    _, comp = connected_components(g, directed=False)
+    _, comp = graph_components(edges[:, 0], edges[:, 1], k)
     used = np.zeros(k, bool)
     used[faces.reshape(-1)] = True
     return comp, np.bincount(comp[used], minlength=comp.max() + 1)
@@ -760,11 +756,9 @@ FLAP_MIN_FACES = 4
 
 def _piece_ids(faces: np.ndarray, k: int) -> np.ndarray:
     """The connected piece ``(F,)`` of each of ``faces (F, 3)`` (over ``k`` vertices)."""
-    from scipy.sparse import coo_matrix
-    from scipy.sparse.csgraph import connected_components
 
     e = edges_of(faces)[0]
-    _, comp = connected_components(coo_matrix((np.ones(len(e)), (e[:, 0], e[:, 1])), shape=(k, k)), directed=False)
+    _, comp = graph_components(e[:, 0], e[:, 1], k)
     return comp[faces[:, 0]]
 
 
@@ -796,12 +790,10 @@ def _open_flaps(faces: np.ndarray, drop: np.ndarray, labels: np.ndarray, border,
 def _spurious_components(faces: np.ndarray, pairs: np.ndarray, k: int) -> np.ndarray:
     """Faces of dual components that are not the largest one within their
     connected piece of the patch adjacency graph (pieces cut off by repairs)."""
-    from scipy.sparse import coo_matrix
-    from scipy.sparse.csgraph import connected_components
 
-    _, pat = connected_components(coo_matrix((np.ones(len(pairs)), (pairs[:, 0], pairs[:, 1])), shape=(k, k)), directed=False)
+    _, pat = graph_components(pairs[:, 0], pairs[:, 1], k)
     e, _, _ = edges_of(faces)
-    _, dc = connected_components(coo_matrix((np.ones(len(e)), (e[:, 0], e[:, 1])), shape=(k, k)), directed=False)
+    _, dc = graph_components(e[:, 0], e[:, 1], k)
     fcomp = dc[faces[:, 0]]
     size = np.bincount(fcomp, minlength=k)
     piece = pat[faces[:, 0]]
@@ -855,8 +847,6 @@ def _rejoin_cut_off(faces: np.ndarray, drop: np.ndarray, centroids: np.ndarray, 
     diagonal under twice the loops' mean edge) and folds over neither side.
     A region hinged on by a fold (:func:`_hinge_faces`) is cut off by the
     repairs; joined again this way it comes out the right way round."""
-    from scipy.sparse import coo_matrix
-    from scipy.sparse.csgraph import connected_components
 
     rest_loops = [l for l in boundary_loops(faces[~drop]) if len(l) >= 3]
     cut = faces[drop]
@@ -866,7 +856,7 @@ def _rejoin_cut_off(faces: np.ndarray, drop: np.ndarray, centroids: np.ndarray, 
     edge_set = {tuple(x) for x in e_all.tolist()}
     k = centroids.shape[0]
     e, _, _ = edges_of(cut)
-    _, comp = connected_components(coo_matrix((np.ones(len(e)), (e[:, 0], e[:, 1])), shape=(k, k)), directed=False)
+    _, comp = graph_components(e[:, 0], e[:, 1], k)
     fcomp = comp[cut[:, 0]]
     out: list[tuple[int, int, int]] = []
     used_loops: set[int] = set()
@@ -940,8 +930,6 @@ def _bridge_cut_off(faces: np.ndarray, drop: np.ndarray, centroids: np.ndarray, 
     at K = 100, whose patches the topology rounds then refine).  A piece is
     tried once (``tried``: the vertex sets of those tried, updated), so that
     a repair that cuts it off again ends it.  Returns the triangles to add."""
-    from scipy.sparse import coo_matrix
-    from scipy.sparse.csgraph import connected_components
 
     rest, cut = faces[~drop], faces[drop]
     if len(rest) == 0 or len(cut) == 0:
@@ -954,7 +942,7 @@ def _bridge_cut_off(faces: np.ndarray, drop: np.ndarray, centroids: np.ndarray, 
     in_rest = np.zeros(k, bool)
     in_rest[rest.reshape(-1)] = True
     e, _, _ = edges_of(cut)
-    _, comp = connected_components(coo_matrix((np.ones(len(e)), (e[:, 0], e[:, 1])), shape=(k, k)), directed=False)
+    _, comp = graph_components(e[:, 0], e[:, 1], k)
     piece = np.full(k, -1, np.int64)
     cv = unique1d(cut)
     piece[cv] = comp[cv]

@@ -12,10 +12,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from scipy.sparse import coo_matrix
-from scipy.sparse.csgraph import connected_components
-
-from .topology import row_keys, unique1d
+from .topology import graph_components, row_keys, unique1d
 
 
 def subcluster(labels: np.ndarray, edges: np.ndarray, min_size: int, max_rounds: int = 8) -> tuple[np.ndarray, dict]:
@@ -45,8 +42,7 @@ def subcluster(labels: np.ndarray, edges: np.ndarray, min_size: int, max_rounds:
         inside = la == lb
         if active is not None:
             inside &= active[la]
-        g = coo_matrix((np.ones(int(inside.sum())), (a[inside], b[inside])), shape=(n, n))
-        _, comp = connected_components(g, directed=False)
+        _, comp = graph_components(a[inside], b[inside], n)
         comp = np.where(lab >= 0, comp, -1)
         if active is not None:
             comp = np.where(active[np.maximum(lab, 0)], comp, -1)

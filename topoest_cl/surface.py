@@ -17,10 +17,9 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 from scipy.sparse import coo_matrix
-from scipy.sparse.csgraph import connected_components
 from scipy.spatial import cKDTree
 
-from .topology import unique1d
+from .topology import graph_components, unique1d
 
 if TYPE_CHECKING:
     from . import device as _device
@@ -43,8 +42,7 @@ class Surface:
         (found once: the outlier test and each meshing round ask)."""
         if getattr(self, "_components", None) is None:
             n = self.points.shape[0]
-            g = coo_matrix((np.ones(len(self.edges)), (self.edges[:, 0], self.edges[:, 1])), shape=(n, n))
-            self._components = connected_components(g, directed=False)
+            self._components = graph_components(self.edges[:, 0], self.edges[:, 1], n)
         return self._components
 
     def restrict(self, keep: np.ndarray) -> "Surface":
