@@ -892,6 +892,42 @@ def test_a_border_of_a_coarse_reference_is_checked_finer(k, seed, monkeypatch):
     assert (old.stats["genus"], old.stats["boundary_loops"]) == (1, 1)
 
 
+def test_a_coarse_border_of_a_cut_handle_is_checked_finer(monkeypatch):
+    """``bench/random_topology.py --seed 7``: the rocker arm points at K =
+    21, seed 42922, came out with genus 0 and a loop, as their reference did
+    (137 patches: the handle's bridge cut).  Once finer (264) the reference
+    has genus 1 and no loop: where a coarse border asks, fewer loops win at
+    any genus, and the mesh keeps the handle.  Without the border check the
+    old answer comes back."""
+    import topoest_cl.pipeline as P
+
+    v = io.read_points(data_file("rocker-arm.obj"))
+    r = estimate(v, 21, seed=42922, adapt_iterations=0)
+    assert_cts(r, genus=1, loops=0)
+    assert r.stats["reference_genus"] == 1
+    monkeypatch.setattr(P, "REF_CHECK_PATCHES", 0)
+    old = estimate(v, 21, seed=42922, adapt_iterations=0)
+    assert (old.stats["genus"], old.stats["boundary_loops"]) == (0, 1)
+
+
+def test_a_small_handle_is_checked_finer_at_fewer_points_a_patch(monkeypatch):
+    """``bench/random_topology.py --seed 7``: the fandisk points at K = 79,
+    seed 27835, came out with genus 1: their reference (158 patches of 41
+    points) had a handle 2 rings round, and a finer check needed 25 points
+    a patch (REF_POINTS_PER_PATCH), so 10 shape rounds made the mesh's too.
+    The check runs from REF_CHECK_POINTS (16) a patch: at 316 patches of 20
+    the reference has genus 0, and so has the mesh."""
+    import topoest_cl.pipeline as P
+
+    v = io.read_points(data_file("fandisk.obj"))
+    r = estimate(v, 79, seed=27835, adapt_iterations=0)
+    assert_cts(r, genus=0, loops=0)
+    assert (r.stats["reference_genus"], r.stats["shape_rounds"]) == (0, 0)
+    monkeypatch.setattr(P, "REF_CHECK_POINTS", P.REF_POINTS_PER_PATCH)
+    old = estimate(v, 79, seed=27835, adapt_iterations=0)
+    assert (old.stats["reference_genus"], old.stats["genus"]) == (1, 1)
+
+
 def test_shape_rounds_give_up_on_an_unreachable_reference(monkeypatch):
     """A reference the refinement cannot meet (here a false genus 2 for the
     rocker arm) costs :data:`SHAPE_ROUNDS` rounds and leaves the first mesh."""

@@ -621,6 +621,12 @@ REF_MIN_PATCHES = 128
 REF_HANDLE_RINGS = 2
 #: ... as is a border of a reference of fewer patches than this.
 REF_CHECK_PATCHES = 2 * REF_MIN_PATCHES
+#: The finer check runs where its patches hold this many points (fewer than
+#: REF_POINTS_PER_PATCH: it is taken only where it is the simpler shape, and
+#: sampling noise adds holes and handles rather than taking them away; the
+#: fandisk points at K = 79, seed 27835: a handle 2 rings round at 158
+#: patches, of 41 points, none at 316, of 20, and the mesh made it too).
+REF_CHECK_POINTS = 16
 
 
 def _reference_shape(prep: _Prepared, part, k: int, *, device, seed: int, keep: dict | None = None) -> tuple[tuple[int, bool, int] | None, float]:
@@ -667,8 +673,9 @@ def _reference_shape(prep: _Prepared, part, k: int, *, device, seed: int, keep: 
     for _ in range(doublings):
         fine = doubled(fine)
     stage, shape = dual_shape(fine)
-    if (shape is not None and 2 * fine.k * REF_POINTS_PER_PATCH <= n and 2 * fine.k <= REF_MAX_PATCHES
-            and ((shape[1] > 0 and stage[2] < REF_CHECK_PATCHES) or (shape[0] > 0 and local_handles(stage[-1].faces, stage[2], REF_HANDLE_RINGS).any()))):
+    border = shape is not None and shape[1] > 0 and stage[2] < REF_CHECK_PATCHES
+    if (shape is not None and 2 * fine.k * REF_CHECK_POINTS <= n and 2 * fine.k <= REF_MAX_PATCHES
+            and (border or (shape[0] > 0 and local_handles(stage[-1].faces, stage[2], REF_HANDLE_RINGS).any()))):
         # a handle within a few rings, or a border of a reference this
         # coarse, may be the sampling's: a finer reference tells (the rocker
         # arm points at K = 38, seed 54323: genus 2 by a handle 2 rings
@@ -678,8 +685,11 @@ def _reference_shape(prep: _Prepared, part, k: int, *, device, seed: int, keep: 
         # 176, none at 256, and the mesh kept it)
         finer = doubled(fine)
         stage2, shape2 = dual_shape(finer)
-        # a lower genus, or the same with fewer loops
-        if shape2 is not None and shape2[0] >= 0 and shape2[:2] < shape[:2]:
+        # a lower genus, or the same with fewer loops; where a coarse
+        # border asked, fewer loops at any genus (the rocker arm points at K
+        # = 21, seed 42922: genus 0 and a loop at 137 patches, its handle's
+        # bridge cut, genus 1 and closed at 264, and the mesh cut it too)
+        if shape2 is not None and shape2[0] >= 0 and (shape2[:2] < shape[:2] or (border and shape2[1] < shape[1])):
             fine, stage, shape = finer, stage2, shape2
     cents, dual = stage[3], stage[-1]
     if keep is not None:
