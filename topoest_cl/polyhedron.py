@@ -162,16 +162,15 @@ def umbrella_candidates(centroids: np.ndarray, normals: np.ndarray, pairs: np.nd
 
 
 def quad_junctions(gaps: np.ndarray, centroids: np.ndarray) -> np.ndarray:
-    """Four-patch junctions whose diagonals are both missing from the PAT
-    ``(Q, 4)``, each a cycle p-a-d-b (rotated so that its shorter diagonal
-    joins the first and third corners) where each of the four
-    sees its two cycle neighbours next to each other in its star and not
-    adjacent (``gaps``, rows: patch, neighbour, next neighbour, from
-    :func:`umbrella_candidates`); (A
-    valence-4 dual vertex's link is such a cycle too, but there the centre
-    lies between the two neighbours in every star.)"""
+    """Four-patch junctions whose diagonals are both missing from the PAT,
+    ``(Q, 4)``: cycles p-a-d-b in which each patch sees its two cycle
+    neighbours next to each other in its star, and not adjacent (``gaps``
+    from :func:`umbrella_candidates`, rows: patch, neighbour, next
+    neighbour); each rotated so that its shorter diagonal joins the first
+    and third corners.  (The link of a valence-4 dual vertex is such a cycle
+    too, but there the centre lies between the two in every star.)"""
     if len(gaps) < 4:
-        return np.zeros((0, 3), np.int64)
+        return np.zeros((0, 4), np.int64)
     k = centroids.shape[0]
     g = np.c_[gaps[:, 0], np.sort(gaps[:, 1:], axis=1)]
     g = np.unique(g, axis=0)
@@ -181,7 +180,7 @@ def quad_junctions(gaps: np.ndarray, centroids: np.ndarray) -> np.ndarray:
     # two patches p < d with the same non-adjacent pair {a, b} in their stars
     same = np.flatnonzero(pk[1:] == pk[:-1])
     if same.size == 0:
-        return np.zeros((0, 3), np.int64)
+        return np.zeros((0, 4), np.int64)
     p, d = g[same, 0], g[same + 1, 0]
     a, b = g[same, 1], g[same, 2]
     lo, hi = np.minimum(p, d), np.maximum(p, d)
@@ -756,7 +755,6 @@ FLAP_MIN_FACES = 4
 
 def _piece_ids(faces: np.ndarray, k: int) -> np.ndarray:
     """The connected piece ``(F,)`` of each of ``faces (F, 3)`` (over ``k`` vertices)."""
-
     e = edges_of(faces)[0]
     _, comp = graph_components(e[:, 0], e[:, 1], k)
     return comp[faces[:, 0]]
@@ -790,7 +788,6 @@ def _open_flaps(faces: np.ndarray, drop: np.ndarray, labels: np.ndarray, border,
 def _spurious_components(faces: np.ndarray, pairs: np.ndarray, k: int) -> np.ndarray:
     """Faces of dual components that are not the largest one within their
     connected piece of the patch adjacency graph (pieces cut off by repairs)."""
-
     _, pat = graph_components(pairs[:, 0], pairs[:, 1], k)
     e, _, _ = edges_of(faces)
     _, dc = graph_components(e[:, 0], e[:, 1], k)
@@ -847,7 +844,6 @@ def _rejoin_cut_off(faces: np.ndarray, drop: np.ndarray, centroids: np.ndarray, 
     diagonal under twice the loops' mean edge) and folds over neither side.
     A region hinged on by a fold (:func:`_hinge_faces`) is cut off by the
     repairs; joined again this way it comes out the right way round."""
-
     rest_loops = [l for l in boundary_loops(faces[~drop]) if len(l) >= 3]
     cut = faces[drop]
     if not rest_loops or len(cut) < min_faces:
@@ -930,7 +926,6 @@ def _bridge_cut_off(faces: np.ndarray, drop: np.ndarray, centroids: np.ndarray, 
     at K = 100, whose patches the topology rounds then refine).  A piece is
     tried once (``tried``: the vertex sets of those tried, updated), so that
     a repair that cuts it off again ends it.  Returns the triangles to add."""
-
     rest, cut = faces[~drop], faces[drop]
     if len(rest) == 0 or len(cut) == 0:
         return []
@@ -1156,13 +1151,14 @@ QUADS = True
 
 def _open_quads(faces: np.ndarray, quads: np.ndarray, centroids: np.ndarray, tree, labels: np.ndarray, edges: np.ndarray | None, border=None) -> np.ndarray:
     """The two triangles ``(2Q', 3)`` of each of ``quads (Q, 4)``
-    (:func:`quad_junctions`) that ``faces`` leave cut open (no cycle edge in
-    two faces, one at least in none: no loop of the dual's border runs
-    round it, so no hole fill can see it) and whose diagonal is no edge yet, neither half a false
-    junction (:func:`_false_junctions`, where the points' graph ``edges``
-    is given) nor the fill of an opening (:func:`_hole_is_opening`, and
-    along an input mesh's ``border`` by :data:`BORDER_SHARE`, as a hole is).  (Where such quads overlap, the dual's repairs that follow
-    settle it.)"""
+    (:func:`quad_junctions`) that ``faces`` leave cut open (no cycle edge
+    in two faces, one at least in none: no loop of the dual's border runs
+    round it, so no hole fill sees it) and whose diagonal is no edge yet;
+    neither half a false junction (:func:`_false_junctions`, where the
+    points' graph ``edges`` is given), nor the pair the fill of an opening
+    (:func:`_hole_is_opening`, and along an input mesh's ``border`` by
+    :data:`BORDER_SHARE`, as a hole is).  Where such quads overlap, the
+    dual's repairs that follow settle it."""
     e, c, _ = edges_of(faces)
     k = centroids.shape[0]
     keys = _pair_keys(e[:, 0], e[:, 1], k)
@@ -1170,9 +1166,12 @@ def _open_quads(faces: np.ndarray, quads: np.ndarray, centroids: np.ndarray, tre
     keys, c = keys[o], c[o]
 
     def count(x, y):
+        # faces on each edge (x, y)
         q = _pair_keys(x, y, k)
-        pos = np.clip(np.searchsorted(keys, q), 0, max(keys.size - 1, 0))
-        return np.where(keys[pos] == q, c[pos], 0) if keys.size else np.zeros(q.shape, np.int64)
+        if keys.size == 0:
+            return np.zeros(q.shape, np.int64)
+        pos = np.minimum(np.searchsorted(keys, q), keys.size - 1)
+        return np.where(keys[pos] == q, c[pos], 0)
 
     ring = np.stack([count(quads[:, i], quads[:, (i + 1) % 4]) for i in range(4)], 1)
     ok = (ring <= 1).all(axis=1) & (ring == 0).any(axis=1) & (count(quads[:, 0], quads[:, 2]) == 0)
