@@ -829,7 +829,8 @@ def test_a_mesh_of_the_reference_shape_is_left_as_it_is():
 
 def test_the_reference_doubles_once_past_its_patch_cap(monkeypatch):
     """The reference's patches double twice, once where 4 K would be over
-    :data:`REF_MAX_PATCHES` (or have too few points each): counted by the
+    :data:`REF_MAX_PATCHES` (or have too few points each), and once more
+    to check it where it is under :data:`REF_CHECK_PATCHES`: counted by the
     splits it asks for, at a cap lowered to the rocker arm's scale."""
     import importlib
 
@@ -847,6 +848,11 @@ def test_the_reference_doubles_once_past_its_patch_cap(monkeypatch):
         return real(points, p, patches, **kw)
 
     monkeypatch.setattr(part_mod, "refine", counting)
+    # 200 patches are under REF_CHECK_PATCHES: checked once finer as well
+    assert P._reference_shape(prep, part, 50, device=None, seed=0)[0] == (1, True, 0)
+    assert sizes == [50, 100, 200]
+    sizes.clear()
+    monkeypatch.setattr(P, "REF_CHECK_PATCHES", 0)
     assert P._reference_shape(prep, part, 50, device=None, seed=0)[0] == (1, True, 0)
     assert sizes == [50, 100]
     sizes.clear()
@@ -863,7 +869,8 @@ def test_a_small_handle_of_the_reference_is_checked_finer(monkeypatch):
     """``bench/random_topology.py``: the rocker arm points at K = 38, seed
     54323, came out of genus 2, the reference's (154 patches, a handle two
     rings round); once finer (304 patches) the reference has genus 1.  With
-    the check off (no handle counted as local) the old result comes back."""
+    the check off (no handle counted as local, no reference coarse) the old
+    result comes back."""
     import topoest_cl.pipeline as P
 
     v = io.read_points(data_file("rocker-arm.obj"))
@@ -871,6 +878,7 @@ def test_a_small_handle_of_the_reference_is_checked_finer(monkeypatch):
     assert_cts(r, genus=1, loops=0)
     assert r.stats["reference_genus"] == 1
     monkeypatch.setattr(P, "local_handles", lambda faces, nv, rings, centres=None: np.zeros(nv, bool))
+    monkeypatch.setattr(P, "REF_CHECK_PATCHES", 0)
     old = estimate(v, 38, seed=54323, adapt_iterations=0)
     assert (old.stats["reference_genus"], old.stats["genus"]) == (2, 2)
 
@@ -908,6 +916,23 @@ def test_a_coarse_border_of_a_cut_handle_is_checked_finer(monkeypatch):
     monkeypatch.setattr(P, "REF_CHECK_PATCHES", 0)
     old = estimate(v, 21, seed=42922, adapt_iterations=0)
     assert (old.stats["genus"], old.stats["boundary_loops"]) == (0, 1)
+
+
+def test_a_coarse_reference_that_lost_a_handle_is_checked_finer(monkeypatch):
+    """``bench/random_topology.py --seed 8``: the rocker arm points at K =
+    19, seed 59727, came out closed with genus 0, as their reference did
+    (147 patches, the handle lost).  A reference under REF_CHECK_PATCHES is
+    checked once finer, and a higher genus there is taken where none of its
+    handles lies within REF_HANDLE_RINGS of a patch centre (294 patches:
+    genus 1); without the check the old answer comes back."""
+    import topoest_cl.pipeline as P
+
+    v = io.read_points(data_file("rocker-arm.obj"))
+    r = estimate(v, 19, seed=59727, adapt_iterations=0)
+    assert_cts(r, genus=1, loops=0)
+    assert r.stats["reference_genus"] == 1
+    monkeypatch.setattr(P, "REF_CHECK_PATCHES", 0)
+    assert estimate(v, 19, seed=59727, adapt_iterations=0).stats["genus"] == 0
 
 
 def test_a_small_handle_is_checked_finer_at_fewer_points_a_patch(monkeypatch):

@@ -619,7 +619,7 @@ REF_MIN_PATCHES = 128
 #: A reference handle found within this many rings of a patch centre
 #: (:func:`topology.local_handles`) is checked by a reference once finer.
 REF_HANDLE_RINGS = 2
-#: ... as is a border of a reference of fewer patches than this.
+#: ... as is any reference of fewer patches than this.
 REF_CHECK_PATCHES = 2 * REF_MIN_PATCHES
 #: The finer check runs where its patches hold this many points (fewer than
 #: REF_POINTS_PER_PATCH: it is taken only where it is the simpler shape, and
@@ -673,10 +673,11 @@ def _reference_shape(prep: _Prepared, part, k: int, *, device, seed: int, keep: 
     for _ in range(doublings):
         fine = doubled(fine)
     stage, shape = dual_shape(fine)
-    border = shape is not None and shape[1] > 0 and stage[2] < REF_CHECK_PATCHES
+    coarse = shape is not None and stage[2] < REF_CHECK_PATCHES
+    border = coarse and shape[1] > 0
     if (shape is not None and 2 * fine.k * REF_CHECK_POINTS <= n and 2 * fine.k <= REF_MAX_PATCHES
-            and (border or (shape[0] > 0 and local_handles(stage[-1].faces, stage[2], REF_HANDLE_RINGS).any()))):
-        # a handle within a few rings, or a border of a reference this
+            and (coarse or (shape[0] > 0 and local_handles(stage[-1].faces, stage[2], REF_HANDLE_RINGS).any()))):
+        # a handle within a few rings, or any shape of a reference this
         # coarse, may be the sampling's: a finer reference tells (the rocker
         # arm points at K = 38, seed 54323: genus 2 by a handle 2 rings
         # round at 154 patches, genus 1 at 304, and the mesh made the handle
@@ -688,8 +689,12 @@ def _reference_shape(prep: _Prepared, part, k: int, *, device, seed: int, keep: 
         # a lower genus, or the same with fewer loops; where a coarse
         # border asked, fewer loops at any genus (the rocker arm points at K
         # = 21, seed 42922: genus 0 and a loop at 137 patches, its handle's
-        # bridge cut, genus 1 and closed at 264, and the mesh cut it too)
-        if shape2 is not None and shape2[0] >= 0 and (shape2[:2] < shape[:2] or (border and shape2[1] < shape[1])):
+        # bridge cut, genus 1 and closed at 264, and the mesh cut it too);
+        # for a coarse reference, a higher genus none of whose handles is
+        # local (K = 19, seed 59727: genus 0 at 147 patches, the handle
+        # lost, genus 1 at 294)
+        if shape2 is not None and shape2[0] >= 0 and (shape2[:2] < shape[:2] or (border and shape2[1] < shape[1])
+                                                      or (coarse and shape2[0] > shape[0] and not local_handles(stage2[-1].faces, stage2[2], REF_HANDLE_RINGS).any())):
             fine, stage, shape = finer, stage2, shape2
     cents, dual = stage[3], stage[-1]
     if keep is not None:
