@@ -96,6 +96,8 @@ def test_obj_keeps_vertices_no_face_uses():
         ("bad.pcd", b"garbage\n", "no points could be read"),
         ("bad.off", b"garbage\n", "no points could be read"),
         ("nan.xyz", b"1 2 3\nnan 1 2\n", "NaN or infinite"),
+        ("part.xyz", b"1 2 3\n4 5 6\nfoo bar\n7 8 9\n", "line 3 is not three coordinates"),
+        ("short.xyz", b"1 2 3\n4 5\n7 8 9\n", "line 2 is not three coordinates"),
     ],
 )
 def test_bad_files_get_one_clear_error(tmp_path, name, content, match):
@@ -106,6 +108,12 @@ def test_bad_files_get_one_clear_error(tmp_path, name, content, match):
         io.read_points(p)
     msg = str(exc.value)
     assert str(p) in msg and "\n" not in msg
+
+
+def test_an_xyz_file_may_hold_blank_lines_and_comments(tmp_path):
+    p = tmp_path / "c.xyz"
+    p.write_bytes(b"# scanner export\n1 2 3\n\n4 5 6 0 0 1\n7 8 9")
+    assert io.read_points(p).tolist() == [[1, 2, 3], [4, 5, 6], [7, 8, 9]]
 
 
 def test_directory_and_mesh_without_faces(tmp_path, cloud):

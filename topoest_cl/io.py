@@ -212,7 +212,30 @@ def read_points(path: str | os.PathLike) -> np.ndarray:
         v = np.asarray(pc.points, dtype=np.float64)
     if v.shape[0] == 0:
         raise InputFileError(f"{p}: no points could be read (empty or corrupt {ext[1:].upper()} file)")
+    if ext in (".xyz", ".xyzn"):
+        _check_text_rows(p, v.shape[0])
     return _finite(p, v)
+
+
+def _check_text_rows(p: Path, n_read: int) -> None:
+    """Every data line of a text point file (not blank, not a ``#``
+    comment) read as a point: open3d skips a line it cannot parse without
+    a word.  Raises naming the first such line."""
+    data = p.read_bytes()
+    # (one point a line, none blank: the count alone tells)
+    if data.count(b"\n") + (not data.endswith(b"\n")) == n_read:
+        return
+    for i, line in enumerate(data.splitlines(), 1):
+        t = line.split()
+        if not t or t[0].startswith(b"#"):
+            continue
+        try:
+            if len(t) < 3:
+                raise ValueError
+            [float(x) for x in t[:3]]
+        except ValueError:
+            text = line.decode("utf-8", "replace").strip()[:40]
+            raise InputFileError(f"{p}: corrupt {p.suffix[1:].upper()} file: line {i} is not three coordinates ({text!r})") from None
 
 
 def write_points(path: str | os.PathLike, points: np.ndarray, colors: np.ndarray | None = None) -> Path:
