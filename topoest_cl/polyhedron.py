@@ -32,7 +32,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .adjacency import neighbour_lists
-from .topology import analyse, edges_of, face_adjacency, graph_components, orient_faces, unique1d, vertex_fans
+from .topology import analyse, edges_of, face_adjacency, graph_components, orient_faces, row_keys, unique1d, vertex_fans
 
 
 @dataclass
@@ -173,7 +173,8 @@ def quad_junctions(gaps: np.ndarray, centroids: np.ndarray) -> np.ndarray:
         return np.zeros((0, 4), np.int64)
     k = centroids.shape[0]
     g = np.c_[gaps[:, 0], np.sort(gaps[:, 1:], axis=1)]
-    g = np.unique(g, axis=0)
+    # (distinct rows in lexicographic order, by their keys)
+    g = g[np.unique(row_keys(g), return_index=True)[1]]
     pk = g[:, 1] * k + g[:, 2]
     o = np.argsort(pk, kind="stable")
     g, pk = g[o], pk[o]
