@@ -4,7 +4,10 @@
 
 The NumPy baseline (float32 |c|^2 - 2 x.c with a BLAS matrix product, then
 argmin; the fastest brute force NumPy offers) is timed in the same run on a
-slice of the points, and its rate extrapolated.
+slice of the points, and its rate extrapolated.  Then the pruned pass
+(``assign_pruned``, with the last Lloyd pass's labels as hints, as the
+partition runs it) against the full one, on a converged partition of the
+bunny's points in the pipeline's space-filling order, same run.
 """
 
 from __future__ import annotations
@@ -14,9 +17,11 @@ import time
 
 import numpy as np
 
-from _common import best_of
+from _common import DATA, best_of
 from topoest_cl import device as D
-from topoest_cl.partition import Assigner
+from topoest_cl import io
+from topoest_cl.partition import Assigner, _frame, partition
+from topoest_cl.pipeline import _morton_order
 
 
 def numpy_assign(x32: np.ndarray, c32: np.ndarray) -> np.ndarray:
@@ -50,6 +55,24 @@ def main() -> None:
         agree = float(np.mean(ref == lab[:m]))
         g_k, g_np = n * k / t_k / 1e9, m * k / t_np / 1e9
         print(f"| {n:,} | {k:,} | {g_k:.2f} | {g_np:.3f} | {g_k / g_np:.1f}x |  (agree {agree:.5f}, first call {t_up:.2f} s)")
+    bunny = DATA / "stanford-bunny.obj"
+    if not bunny.exists():
+        print(f"(no {bunny}: the pruned pass is not measured)")
+        return
+    pts = io.read_points(bunny)
+    pts = pts[_morton_order(pts)]
+    centre, scale = _frame(pts)
+    x = ((pts - centre) / scale).astype(np.float32)
+    a = Assigner(x, dev)
+    print()
+    print("| bunny points, k | full pass ms | pruned pass ms | ratio | same labels |")
+    print("|---:|---:|---:|---:|---|")
+    for k in ([200] if args.quick else [200, 800, 1500, 3000]):
+        part = partition(pts, k, device=dev)
+        c = (part.centroids - centre) / scale
+        t_full, full = best_of(lambda: a(c), 7)
+        t_pr, pr = best_of(lambda: a(c, part.labels), 7)
+        print(f"| {len(pts):,}, {k:,} | {t_full * 1e3:.2f} | {t_pr * 1e3:.2f} | {t_full / t_pr:.1f}x | {np.array_equal(full, pr)} |")
 
 
 if __name__ == "__main__":

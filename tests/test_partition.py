@@ -1,10 +1,15 @@
 from __future__ import annotations
 
+import importlib
+
 import numpy as np
 import pytest
 
 from topoest_cl import partition
 from topoest_cl.partition import assign_nearest, assign_nearest_reference
+
+# (the package's `partition` is the function; its module, for the kernels' classes)
+_pm = importlib.import_module("topoest_cl.partition")
 
 
 def _check_assignment(points, centroids, labels):
@@ -34,6 +39,71 @@ def test_assign_kernel_on_the_bunny(cl_device, bunny_points):
     rng = np.random.default_rng(1)
     cents = bunny_points[rng.choice(len(bunny_points), 800, replace=False)]
     _check_assignment(bunny_points, cents, assign_nearest(bunny_points, cents, device=cl_device))
+
+
+def _morton_frame(points):
+    from topoest_cl.pipeline import _morton_order
+
+    pts = points[_morton_order(points)]
+    centre, scale = _pm._frame(pts)
+    return pts, ((pts - centre) / scale).astype(np.float32)
+
+
+@pytest.mark.parametrize("k", [200, 807, 2000])
+def test_pruned_assign_kernel_gives_the_full_kernels_labels(cl_device, bunny_points, k, monkeypatch):
+    """``assign_pruned`` (with hints): the labels of ``assign_nearest`` bit for
+    bit, whatever the hints (the nearest, random centroids, one for all),
+    and the float64 reference's up to float32 near-ties."""
+    monkeypatch.setattr(_pm, "PRUNE_MIN_K", 1)
+    monkeypatch.setattr(_pm, "PRUNE_MIN_PAIRS", 0)
+    _, x32 = _morton_frame(bunny_points)
+    rng = np.random.default_rng(k)
+    c = x32[rng.choice(len(x32), k, replace=False)].astype(np.float64) + rng.normal(scale=0.01, size=(k, 3))
+    a = _pm.Assigner(x32, cl_device)
+    full = a(c)
+    assert not a.pruned
+    for hint in (full, rng.integers(0, k, len(x32)), np.zeros(len(x32), np.int64)):
+        got = a(c, hint)
+        assert a.pruned
+        np.testing.assert_array_equal(got, full)
+    _check_assignment(x32.astype(np.float64), c.astype(np.float32).astype(np.float64), got)
+
+
+def test_pruned_assign_kernel_breaks_ties_as_the_full_kernel(cl_device, monkeypatch):
+    """Points exactly equidistant from two to eight centroids (eighths, exact
+    in float32; centroids in shuffled order): both kernels take the lowest
+    index, as the reference does; so do points in no spatial order."""
+    monkeypatch.setattr(_pm, "PRUNE_MIN_K", 1)
+    monkeypatch.setattr(_pm, "PRUNE_MIN_PAIRS", 0)
+    g = np.arange(-8, 8) / 8.0
+    pts = np.stack(np.meshgrid(g, g, g[::4], indexing="ij"), -1).reshape(-1, 3)
+    cg = (2 * np.arange(-4, 4) + 1) / 8.0
+    cents = np.stack(np.meshgrid(cg, cg, cg[::2], indexing="ij"), -1).reshape(-1, 3)
+    rng = np.random.default_rng(0)
+    cents = cents[rng.permutation(len(cents))]
+    ref = assign_nearest_reference(pts, cents)
+    d = ((pts[:, None] - cents[None]) ** 2).sum(axis=2)
+    assert ((d == d.min(axis=1, keepdims=True)).sum(axis=1) >= 2).mean() > 0.5  # ties at most points
+    for order in (np.arange(len(pts)), rng.permutation(len(pts))):
+        a = _pm.Assigner(pts[order].astype(np.float32), cl_device)
+        full = a(cents)
+        np.testing.assert_array_equal(full, ref[order])
+        np.testing.assert_array_equal(a(cents, rng.integers(0, len(cents), len(pts))), full)
+        assert a.pruned
+
+
+def test_partition_is_the_same_with_and_without_pruning(cl_device, bunny_points, monkeypatch):
+    """The Lloyd passes with the pruned kernel give the partition of the full
+    one, labels and centroids bit for bit (here, and in every run of the
+    pipeline: the assignment is exact either way)."""
+    pts, _ = _morton_frame(bunny_points)
+    assert 400 >= _pm.PRUNE_MIN_K and len(pts) * 400 >= _pm.PRUNE_MIN_PAIRS  # the pruned pass runs
+    on = partition(pts, 400, seed=3, device=cl_device)
+    monkeypatch.setattr(_pm, "PRUNE_MIN_K", 10**9)
+    off = partition(pts, 400, seed=3, device=cl_device)
+    np.testing.assert_array_equal(on.labels, off.labels)
+    np.testing.assert_array_equal(on.centroids, off.centroids)
+    assert on.inertia == off.inertia
 
 
 def _blobs(n=6000, seed=0):

@@ -46,6 +46,8 @@ INSTALL_HINT = (
 LOCAL_SIZE = {
     ("assign_nearest", "cpu"): 4,
     ("assign_nearest", "gpu"): 64,
+    ("assign_pruned", "cpu"): 4,
+    ("assign_pruned", "gpu"): 64,
     ("assign_candidates", "cpu"): 64,
     ("assign_candidates", "gpu"): 64,
     ("spring_step", "cpu"): 64,

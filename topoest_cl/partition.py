@@ -54,18 +54,40 @@ class Partition:
         return int(self.centroids.shape[0])
 
 
+#: Points per block of :class:`Assigner`'s pruned pass (``assign_blocks``).
+ASSIGN_BLOCK = 256
+#: The pruned pass runs from this many centroids (below it one full pass is
+#: as fast as the host's candidate lists).
+PRUNE_MIN_K = 128
+
+
+#: The pruned pass (``assign_pruned``) runs from this many centroids, where a
+#: full pass scores :data:`PRUNE_MIN_PAIRS` pairs; below, its fixed costs
+#: outweigh the pairs it saves (bunny points: 0.75 against 0.88 ms at k =
+#: 200, 1.2 against 2.0 at 800, 1.4 against 3.0 at 1,500; rocker arm, 10,044
+#: points: no faster up to k = 600).
+PRUNE_MIN_K = 256
+PRUNE_MIN_PAIRS = 1e7
+
+
 class Assigner:
     """Nearest-centroid assignment of a fixed point set on one device.
 
     The points are uploaded once, as -2x in float16-lane structure-of-arrays
     layout; :meth:`__call__` takes ``(k, 3)`` centroids in the same frame and
-    returns ``(n,) int32`` labels.
+    returns ``(n,) int32`` labels.  Given ``hint`` labels (the last pass's)
+    and from :data:`PRUNE_MIN_K` centroids, each work-item's points are
+    scored against the centroids that can be the nearest of any of them
+    only (from their bounding sphere and their hints' distances: points in
+    a space-filling order, as the pipeline keeps them, make it small), with
+    the labels of scoring all of them, bit for bit.
     """
 
     def __init__(self, points32: np.ndarray, device: "_device.Device"):
         self.dev = device
         self.n = int(points32.shape[0])
-        block = _device.ASSIGN_LANES * device.local_size("assign_nearest")
+        lanes = _device.ASSIGN_LANES
+        block = lanes * device.local_size("assign_nearest")
         self.n_pad = -(-self.n // block) * block
         soa = np.zeros((3, self.n_pad), np.float32)
         soa[:, : self.n] = -2.0 * points32.T
@@ -74,12 +96,33 @@ class Assigner:
         self._bufs = [device.to_device(soa[i]) for i in range(3)]
         self._labels = device.empty(4 * self.n_pad)
         self._scores = device.empty(4 * self.n_pad)
-        self._kernel = device.kernel("assign", "assign_nearest", (f"-DLANES={_device.ASSIGN_LANES}",))
+        self._kernel = device.kernel("assign", "assign_nearest", (f"-DLANES={lanes}",))
         self._cent_buf = None
         self._cent_cap = 0
         self._out = np.empty(self.n_pad, np.int32)
+        # each work-item's bounding sphere, of its real points (rounded up)
+        x = points32.astype(np.float64)
+        starts = np.arange(0, self.n, lanes)
+        lo, hi = np.minimum.reduceat(x, starts, axis=0), np.maximum.reduceat(x, starts, axis=0)
+        centre = (0.5 * (lo + hi)).astype(np.float32).astype(np.float64)
+        item = np.arange(self.n) // lanes
+        radius = np.sqrt(np.maximum.reduceat(((x - centre[item]) ** 2).sum(axis=1), starts))
+        sph = np.zeros((self.n_pad // lanes, 4), np.float32)
+        sph[:, :3] = x[0] if self.n else 0.0
+        sph[: starts.size, :3] = centre
+        sph[: starts.size, 3] = radius * (1.0 + 1e-6) + 1e-7
+        self._spheres = device.to_device(sph)
+        self._x_max = float(np.sqrt((x * x).sum(axis=1).max())) if self.n else 0.0
+        self._soa_bufs: list = []
+        self._soa_cap = 0
+        self._hint_buf = None
+        self._hint = np.zeros(self.n_pad, np.int32)
+        #: whether the last call ran the pruned pass
+        self.pruned = False
 
-    def __call__(self, centroids: np.ndarray) -> np.ndarray:
+    def __call__(self, centroids: np.ndarray, hint: np.ndarray | None = None) -> np.ndarray:
+        """Labels ``(n,) int32`` of the nearest of ``centroids (k, 3)``;
+        ``hint (n,)``: a centroid per point (any; the nearest, or near it, prunes most)."""
         k = centroids.shape[0]
         kp = -(-k // 4) * 4
         c4 = np.zeros((kp, 4), np.float32)
@@ -91,16 +134,32 @@ class Assigner:
             self._cent_buf = self.dev.empty(c4.nbytes)
             self._cent_cap = kp
         self.dev.write(self._cent_buf, c4)
-        self.dev.run(
-            self._kernel,
-            "assign_nearest",
-            self.n_pad // _device.ASSIGN_LANES,
-            *self._bufs,
-            self._cent_buf,
-            np.int32(kp),
-            self._labels,
-            self._scores,
-        )
+        lanes = _device.ASSIGN_LANES
+        self.pruned = hint is not None and k >= PRUNE_MIN_K and self.n * k >= PRUNE_MIN_PAIRS
+        if not self.pruned:
+            self.dev.run(self._kernel, "assign_nearest", self.n_pad // lanes, *self._bufs, self._cent_buf, np.int32(kp), self._labels, self._scores)
+        else:
+            chunks = -(-k // lanes)
+            if chunks * lanes > self._soa_cap:
+                self._soa_cap = chunks * lanes
+                self._soa_bufs = [self.dev.empty(4 * self._soa_cap) for _ in range(3)]
+            # (padding centroids far off: never within reach)
+            cs = np.full((3, chunks * lanes), 1e18, np.float32)
+            cs[:, :k] = c32.T
+            for d in range(3):
+                self.dev.write(self._soa_bufs[d], cs[d])
+            c_max = float(np.sqrt((c32.astype(np.float64) ** 2).sum(axis=1).max()))
+            # a score's error: |c|^2 rounded and three FMAs, each within half an
+            # ulp of at most |c|^2 + 2 |x| |c|, taken three times over; two
+            # distances that close in square may come out in either order
+            err = 3.0 * 4.0 * (c_max * c_max + 2.0 * self._x_max * c_max) * 2.0**-24
+            self._hint[: self.n] = np.clip(hint, 0, k - 1)
+            if self._hint_buf is None:
+                self._hint_buf = self.dev.empty(self._hint.nbytes)
+            self.dev.write(self._hint_buf, self._hint)
+            kern = self.dev.kernel("assign", "assign_pruned", (f"-DLANES={lanes}",))
+            self.dev.run(kern, "assign_pruned", self.n_pad // lanes, *self._bufs, self._spheres, self._cent_buf, *self._soa_bufs, np.int32(chunks),
+                         np.float32(np.sqrt(2.0 * err) * 1.01), self._hint_buf, self._labels, self._scores)
         self.dev.read(self._labels, self._out)
         return self._out[: self.n].copy()
 
@@ -473,7 +532,7 @@ def _lbg(
         # every label is the nearest centroid either way; the local pass needs
         # the current labels and pays off only beyond a few dozen centroids
         if near is None or c.shape[0] <= 4 * near.C:
-            return assigner(c)
+            return assigner(c, prev)
         lab = near(c, prev)
         timings["unsure_points"] += near.unsure
         return lab
@@ -652,7 +711,7 @@ class _Local:
         as the first partition's passes do (10^6 points at K = 10,000: the
         reference shape's passes at 40,000 patches took 20 s of a 41 s run)."""
         if self.pts.shape[0] * c.shape[0] < LOCAL_MIN_PAIRS or c.shape[0] <= 4 * LOCAL_CANDIDATES:
-            return self.assigner(c)
+            return self.assigner(c, prev)
         if self._near is None:
             self._near = LocalAssigner(self._x32, self.dev)
         return self._near(c, prev)
