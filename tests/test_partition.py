@@ -106,6 +106,32 @@ def test_partition_is_the_same_with_and_without_pruning(cl_device, bunny_points,
     assert on.inertia == off.inertia
 
 
+def test_refine_keeps_the_frame_of_its_points_while_they_live_unchanged(cl_device, bunny_points):
+    """refine and reseed share one frame, cloud and upload per point array
+    (the same results as a fresh one); a change in place is seen, and the
+    frame goes with its array."""
+    import gc
+
+    pts = bunny_points.copy()
+    part = partition(pts, 50, device=cl_device)
+    a = _pm.refine(pts, part, [0, 1], device=cl_device)
+    fr = _pm._frame_of(pts, cl_device)
+    b = _pm.refine(pts, part, [0, 1], device=cl_device)
+    assert _pm._frame_of(pts, cl_device) is fr
+    np.testing.assert_array_equal(a.labels, b.labels)
+    np.testing.assert_array_equal(a.labels, _pm.refine(pts.copy(), part, [0, 1], device=cl_device).labels)
+    pts[:, 0] = 2.0 * pts[:, 0] + 1.0
+    again = _pm.refine(pts, part, [0, 1], device=cl_device)
+    assert _pm._frame_of(pts, cl_device) is not fr
+    np.testing.assert_array_equal(again.labels, _pm.refine(pts.copy(), part, [0, 1], device=cl_device).labels)
+    assert not np.array_equal(again.labels, a.labels)
+    key = (id(pts), id(cl_device))
+    assert key in _pm._FRAMES
+    del pts, fr
+    gc.collect()
+    assert key not in _pm._FRAMES
+
+
 def _blobs(n=6000, seed=0):
     rng = np.random.default_rng(seed)
     u = rng.uniform(0, 2 * np.pi, n)

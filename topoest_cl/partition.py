@@ -21,6 +21,7 @@ scaled into [-1, 1]; centroids, errors and the inertia are kept in float64.
 from __future__ import annotations
 
 import time
+import weakref
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -686,24 +687,62 @@ def reseed(
     return part if out is part or np.array_equal(out.labels, part.labels) else out
 
 
+class _Frame:
+    """A point set in the ``[-1, 1]`` frame on one device: its frame, its
+    :class:`_Cloud` and its :class:`Assigner` (and :class:`LocalAssigner`,
+    made where first needed)."""
+
+    def __init__(self, pts: np.ndarray, dev: "_device.Device"):
+        self.pts = pts
+        self.dev = dev
+        self.centre, self.scale = _frame(pts)
+        self.x32 = ((pts - self.centre) / self.scale).astype(np.float32)
+        self.cl = _Cloud(self.x32.astype(np.float64))
+        self.assigner = Assigner(self.x32, dev)
+        self.near: LocalAssigner | None = None
+
+
+#: The :class:`_Frame` of each point array that :func:`refine` and
+#: :func:`reseed` ran on, while the array lives: the topology stage refines
+#: one surface's points many times (the bunny mesh at K = 61: 7 calls, 8 ms
+#: each for the frame, the cloud and the upload).
+_FRAMES: dict[tuple[int, int], tuple] = {}
+
+
+def _frame_of(points: np.ndarray, dev: "_device.Device") -> _Frame:
+    """``points``' :class:`_Frame` on ``dev``, from :data:`_FRAMES` where the
+    same array, unchanged, was seen before."""
+    key = (id(points), id(dev))
+    hit = _FRAMES.get(key)
+    if hit is not None and hit[0]() is points and np.array_equal(hit[1].pts, points):
+        return hit[1]
+    pts = as_points(points)
+    # (its own copy: a change to the caller's array in place is seen above)
+    fr = _Frame(pts.copy() if pts is points else pts, dev)
+    try:
+        ref = weakref.ref(points, lambda _r, key=key: _FRAMES.pop(key, None))
+    except TypeError:  # not an array (a list): nothing to keep it by
+        return fr
+    _FRAMES[key] = (ref, fr)
+    return fr
+
+
 class _Local:
     """What :func:`refine` and :func:`reseed` share: ``part``'s points in the
-    ``[-1, 1]`` frame on the device, its labels, an RNG from ``seed``, and
-    the global Lloyd passes that follow the local change."""
+    ``[-1, 1]`` frame on the device (:func:`_frame_of`), its labels, an RNG
+    from ``seed``, and the global Lloyd passes that follow the local change."""
 
     def __init__(self, points: np.ndarray, part: Partition, device, seed: int):
         self.t_start = time.perf_counter()
         self.part = part
-        self.pts = as_points(points)
         self.dev = _device.get_device(device)
+        self._fr = _frame_of(points, self.dev)
+        self.pts = self._fr.pts
         self.rng = np.random.default_rng(seed)
-        self.centre, self.scale = _frame(self.pts)
-        x32 = ((self.pts - self.centre) / self.scale).astype(np.float32)
-        self.cl = _Cloud(x32.astype(np.float64))
-        self.assigner = Assigner(x32, self.dev)
+        self.centre, self.scale = self._fr.centre, self._fr.scale
+        self.cl = self._fr.cl
+        self.assigner = self._fr.assigner
         self.labels = part.labels.astype(np.int64)
-        self._x32 = x32
-        self._near: LocalAssigner | None = None
 
     def assign(self, c: np.ndarray, prev: np.ndarray) -> np.ndarray:
         """Nearest centroid of each point: by :class:`LocalAssigner` (exact,
@@ -712,9 +751,9 @@ class _Local:
         reference shape's passes at 40,000 patches took 20 s of a 41 s run)."""
         if self.pts.shape[0] * c.shape[0] < LOCAL_MIN_PAIRS or c.shape[0] <= 4 * LOCAL_CANDIDATES:
             return self.assigner(c, prev)
-        if self._near is None:
-            self._near = LocalAssigner(self._x32, self.dev)
-        return self._near(c, prev)
+        if self._fr.near is None:
+            self._fr.near = LocalAssigner(self._fr.x32, self.dev)
+        return self._fr.near(c, prev)
 
     def lloyd(self, labels: np.ndarray, c: np.ndarray, max_iter: int, tol: float) -> Partition:
         """Global Lloyd passes from centroids ``c`` (in the frame) to
