@@ -184,6 +184,36 @@ def test_fits_at_samples_reuse_the_neighbour_graph():
     assert s2.tree.calls == 1
 
 
+@pytest.mark.parametrize("kernel", [True, False])
+def test_fits_at_samples_are_made_once(monkeypatch, kernel):
+    """A sample's fit is made on its first use and kept, on the device as in
+    the reference: asked again, no fit is made, and a row comes out the same
+    in any batch (the adaptation's projections ask hundreds of times)."""
+    import importlib
+
+    S = importlib.import_module("topoest_cl.surface")
+    p = shapes.torus(6000, seed=3)
+    normals = point_normals(p)
+    s = PointSurface(p, normals)
+    s.fit_kernel = kernel
+    made = []
+    real_kernel, real_ref = S.fit_quadrics, PointSurface._fit
+    monkeypatch.setattr(S, "fit_quadrics", lambda *a, **kw: made.append(len(a[2])) or real_kernel(*a, **kw))
+    monkeypatch.setattr(PointSurface, "_fit", lambda self, q, *a, **kw: made.append(len(q)) or real_ref(self, q, *a, **kw))
+    rng = np.random.default_rng(2)
+    idx = rng.integers(0, len(p), 500)
+    first = s.fit_rows(idx)
+    assert made == [np.unique(idx).size]
+    np.testing.assert_array_equal(s.fit_rows(idx[::-1]), first[::-1])
+    assert len(made) == 1
+    more = rng.integers(0, len(p), 300)
+    got = s.fit_rows(more)
+    assert made[1] == np.setdiff1d(more, idx).size
+    fresh = PointSurface(p, normals)
+    fresh.fit_kernel = kernel
+    np.testing.assert_array_equal(got, fresh.fit_rows(more))
+
+
 def test_smooth_fits_keep_their_quadric():
     """The plane fallback (a quadric leaving its own disc by more than its
     radius; see test_thin_plate_rim_makes_no_spikes) leaves a sphere's fits,

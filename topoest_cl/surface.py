@@ -727,7 +727,8 @@ class PointSurface(Surface):
                                                self.device, self._resident)
         elif missing.size:
             self._fits[missing] = np.concatenate(self._fit(self.points[missing], None, None, 16), axis=1)
-            self._fitted[missing] = True
+        # (a row's fit is its own work-item's: the same fit in any batch)
+        self._fitted[missing] = True
         return self._fits[idx]
 
 
