@@ -131,3 +131,17 @@ def test_bound_kernels_keep_their_own_arguments(cl_device):
     assert cl_device.build_seconds == built
     with pytest.raises(ValueError, match="multiple of the local size"):
         cl_device.launch(ka, "graph_edges", items + 1)
+
+
+def test_the_default_device_is_chosen_once_per_environment(cl_device, monkeypatch):
+    """get_device(None) asks OpenCL for the platforms once; another
+    TOPOEST_DEVICE value is a choice of its own."""
+    monkeypatch.delenv(D.ENV_VAR, raising=False)
+    first = D.get_device(None)
+    calls = []
+    monkeypatch.setattr(D, "list_devices", lambda: calls.append(1) or [])
+    assert D.get_device(None) is first and not calls
+    monkeypatch.setenv(D.ENV_VAR, "no-such-device-anywhere")
+    with pytest.raises(RuntimeError, match="no OpenCL platform"):
+        D.get_device(None)
+    assert calls

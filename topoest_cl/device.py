@@ -379,7 +379,18 @@ def get_device(device: "Device | str | None" = None) -> Device:
         return device
     if device is not None and not isinstance(device, str):
         raise TypeError(f"device must be a topoest_cl Device, a name substring or None, not {type(device).__name__}")
-    return _device_for(choose_device_info(device))
+    # the choice, once made, stands for the process (the platforms do not
+    # change): asking OpenCL for them cost 40 us a call, and the stages ask
+    # a few hundred times a run
+    key = (device, os.environ.get(ENV_VAR))
+    dev = _CHOSEN.get(key)
+    if dev is None:
+        dev = _CHOSEN[key] = _device_for(choose_device_info(device))
+    return dev
+
+
+#: :func:`get_device`'s choice per (spec, environment variable)
+_CHOSEN: dict[tuple[str | None, str | None], Device] = {}
 
 
 def all_devices() -> list[Device]:
