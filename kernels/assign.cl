@@ -101,7 +101,8 @@ __kernel void assign_pruned(__global const floatN *restrict m2x,
         const float dx = px[l] - c.x, dy = py[l] - c.y, dz = pz[l] - c.z;
         u = fmax(u, dx * dx + dy * dy + dz * dz);
     }
-    // (float32 squared distances of at most 12 are off by a few 1e-6)
+    // (rounded up: float32 squared distances are off by under 1e-6 of
+    // themselves, far inside the 1e-5 relative and absolute slack)
     const float reach = (sqrt(u + 1e-5f) + s.w + margin) * 1.00001f;
     const float reach2 = reach * reach + 1e-5f;
     floatN best = (floatN)(FLT_MAX);

@@ -55,13 +55,6 @@ class Partition:
         return int(self.centroids.shape[0])
 
 
-#: Points per block of :class:`Assigner`'s pruned pass (``assign_blocks``).
-ASSIGN_BLOCK = 256
-#: The pruned pass runs from this many centroids (below it one full pass is
-#: as fast as the host's candidate lists).
-PRUNE_MIN_K = 128
-
-
 #: The pruned pass (``assign_pruned``) runs from this many centroids, where a
 #: full pass scores :data:`PRUNE_MIN_PAIRS` pairs; below, its fixed costs
 #: outweigh the pairs it saves (bunny points: 0.75 against 0.88 ms at k =
