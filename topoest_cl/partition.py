@@ -94,8 +94,20 @@ class Assigner:
         self._cent_buf = None
         self._cent_cap = 0
         self._out = np.empty(self.n_pad, np.int32)
-        # each work-item's bounding sphere, of its real points (rounded up)
-        x = points32.astype(np.float64)
+        self._points32 = points32
+        self._spheres = None  # (made by the first pruned pass)
+        self._x_max = 0.0
+        self._soa_bufs: list = []
+        self._soa_cap = 0
+        self._hint_buf = None
+        self._hint = np.zeros(self.n_pad, np.int32)
+        #: whether the last call ran the pruned pass
+        self.pruned = False
+
+    def _make_spheres(self) -> None:
+        """Each work-item's bounding sphere, of its real points (rounded up), on the device."""
+        lanes = _device.ASSIGN_LANES
+        x = self._points32.astype(np.float64)
         starts = np.arange(0, self.n, lanes)
         lo, hi = np.minimum.reduceat(x, starts, axis=0), np.maximum.reduceat(x, starts, axis=0)
         centre = (0.5 * (lo + hi)).astype(np.float32).astype(np.float64)
@@ -105,14 +117,8 @@ class Assigner:
         sph[:, :3] = x[0] if self.n else 0.0
         sph[: starts.size, :3] = centre
         sph[: starts.size, 3] = radius * (1.0 + 1e-6) + 1e-7
-        self._spheres = device.to_device(sph)
+        self._spheres = self.dev.to_device(sph)
         self._x_max = float(np.sqrt((x * x).sum(axis=1).max())) if self.n else 0.0
-        self._soa_bufs: list = []
-        self._soa_cap = 0
-        self._hint_buf = None
-        self._hint = np.zeros(self.n_pad, np.int32)
-        #: whether the last call ran the pruned pass
-        self.pruned = False
 
     def __call__(self, centroids: np.ndarray, hint: np.ndarray | None = None) -> np.ndarray:
         """Labels ``(n,) int32`` of the nearest of ``centroids (k, 3)``;
@@ -142,6 +148,8 @@ class Assigner:
             cs[:, :k] = c32.T
             for d in range(3):
                 self.dev.write(self._soa_bufs[d], cs[d])
+            if self._spheres is None:
+                self._make_spheres()
             c_max = float(np.sqrt((c32.astype(np.float64) ** 2).sum(axis=1).max()))
             # a score's error: |c|^2 rounded and three FMAs, each within half an
             # ulp of at most |c|^2 + 2 |x| |c|, taken three times over; two
